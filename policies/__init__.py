@@ -1,0 +1,37 @@
+"""Policies that run in the stt_env environments, behind one factory.
+
+>>> from policies import make_policy
+>>> pol = make_policy("nominal", env)
+"""
+
+from __future__ import annotations
+
+from .base import Policy, TaskPolicy
+from .basic import NominalPolicy, RandomPolicy
+
+_REGISTRY: dict[str, str] = {
+    "random": "policies.basic:RandomPolicy",
+    "nominal": "policies.basic:NominalPolicy",
+    "stt": "policies.stt:STTPolicy",
+}
+
+
+def names() -> list[str]:
+    return sorted(_REGISTRY)
+
+
+def make_policy(name: str, env, **kwargs) -> Policy:
+    """Build policy ``name`` for ``env`` (extra keywords go to its constructor)."""
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown policy {name!r}; valid: {names()}")
+    import importlib
+
+    module, cls = _REGISTRY[name].split(":")
+    try:
+        factory = getattr(importlib.import_module(module), cls)
+    except (ImportError, AttributeError) as err:
+        raise ValueError(f"policy {name!r} is not available: {err}") from err
+    return factory(env, **kwargs)
+
+
+__all__ = ["Policy", "TaskPolicy", "NominalPolicy", "RandomPolicy", "make_policy", "names"]

@@ -1,0 +1,60 @@
+"""Lower-bound policies: ``random`` and ``nominal`` (straight to the target, no avoidance)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import TaskPolicy
+
+
+class RandomPolicy(TaskPolicy):
+    """Uniform random actions inside each agent's action box (seeded)."""
+
+    def __init__(self, env, seed: int | None = 0):
+        super().__init__(env)
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, obs: dict) -> dict:
+        out = {}
+        for a in obs:
+            lo, hi = self.bounds(a)
+            out[a] = self.rng.uniform(lo, hi).astype(np.float32)
+        return out
+
+
+class NominalPolicy(TaskPolicy):
+    """Go straight to the target at bounded speed, ignoring everyone else.
+
+    Order 1: velocity ``v = min(speed, gain * dist) * unit(target - pos)``.
+    Order 2: acceleration ``a = k_v (v_des - vel)`` tracking that velocity.
+    ``speed`` defaults to the distance over ``t_c`` with a 20 % margin, capped
+    by the action bound, so the agent arrives near its prescribed time.
+    """
+
+    def __init__(self, env, gain: float = 1.0, k_v: float = 2.0, speed: float | None = None):
+        super().__init__(env)
+        self.gain, self.k_v, self.speed = gain, k_v, speed
+
+    def reset(self, obs: dict, infos: dict) -> None:
+        super().reset(obs, infos)
+        self._speed = {}
+        for a, spec in self.tasks.items():
+            dist = float(np.linalg.norm(spec["target"] - spec["start"]))
+            auto = 1.2 * dist / spec["t_c"]
+            self._speed[a] = self.speed if self.speed is not None else auto
+
+    def act(self, obs: dict) -> dict:
+        out = {}
+        for a, o in obs.items():
+            view = self.layout.unpack(o)
+            offset = view["target_offset"].astype(np.float64)
+            dist = float(np.linalg.norm(offset))
+            speed = min(self._speed[a], self.gain * dist)
+            v_des = offset / dist * speed if dist > 1e-9 else np.zeros_like(offset)
+            lo, hi = self.bounds(a)
+            if self.tasks[a]["order"] == 1:
+                act = v_des
+            else:
+                act = self.k_v * (v_des - view["vel"])
+            out[a] = np.clip(act, lo, hi).astype(np.float32)
+        return out

@@ -1,0 +1,28 @@
+"""stt-env: PettingZoo environments for socially aware multi-agent
+reach-avoid-stay navigation (the paper's SA-MAS with TRAS tasks).
+
+>>> from stt_env import nav2d_v0
+>>> env = nav2d_v0.parallel_env(scenario="swap_circle")
+"""
+
+from . import nav2d_v0, nav3d_v0, scenarios
+
+__version__ = "0.1.0"
+__all__ = ["nav2d_v0", "nav3d_v0", "scenarios"]
+
+
+def _register() -> None:
+    """Make ``pettingzoo.make("stt_env/nav2d_v0")`` work (PettingZoo >= 1.27 registry)."""
+    try:
+        from pettingzoo import aec_registry, parallel_registry, register
+    except ImportError:  # older PettingZoo without a registry
+        return
+    for name in ("nav2d_v0", "nav3d_v0"):
+        env_id = f"stt_env/{name}"
+        if env_id not in parallel_registry:
+            register("parallel", env_id, entry_point=f"stt_env.{name}:parallel_env")
+        if env_id not in aec_registry:
+            register("aec", env_id, entry_point=f"stt_env.{name}:env")
+
+
+_register()

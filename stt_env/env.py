@@ -1,0 +1,298 @@
+"""The generic socially aware navigation ParallelEnv (DESIGN §2).
+
+One env class; 2D vs 3D is the world backend (pymunk circles or numpy point
+masses). Data flows one way: scenario -> task -> world + dynamics -> sensing
+-> observations; monitor -> infos; renderer reads a snapshot and never steps
+physics.
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium
+import numpy as np
+from gymnasium.utils import seeding
+from pettingzoo import ParallelEnv
+
+from . import scenarios
+from .dynamics import Disturbance, Dynamics
+from .monitor import TRASMonitor
+from .sensing import ObsLayout, build_observations, pairwise_geometry
+from .worlds import make_world
+
+DEFAULT_REWARD_WEIGHTS = {
+    "progress": 1.0,  # per metre of distance to target gained this step
+    "reach": 10.0,  # once, when the agent enters its target ball
+    "collision": 10.0,  # per step in physical contact
+    "late": 1.0,  # per second outside the target after t_c
+    "proximity": 0.0,  # social discomfort: s_a * max(0, comfort - clearance) per second
+}
+
+
+class NavEnv(ParallelEnv):
+    """Socially aware reach-avoid-stay navigation (paper Def. satras) for n agents.
+
+    Keyword arguments (everything else goes to the scenario, see
+    :mod:`stt_env.scenarios`):
+
+    scenario: scenario name. dim: 2 or 3 (fixed by ``nav2d_v0`` / ``nav3d_v0``).
+    dt: env step in seconds (0.02 as in the paper's simulations).
+    substeps: physics sub-steps per env step.
+    max_cycles: steps before truncation (default: the scenario horizon / dt).
+    dynamics: ``"nominal"`` (f = 0, g = I) or ``"randomized"`` (unknown f, g per episode).
+    g_min, g_span, f_max: bounds of the randomized dynamics (Assumption 2).
+    disturbance: w_max, bound on ||w_z(t)|| at every instant and stage.
+    obs_neighbors, obs_obstacles: K and M token slots in the observation.
+    reward_weights: dict overriding :data:`DEFAULT_REWARD_WEIGHTS`.
+    comfort_distance: clearance below which the proximity term acts.
+    terminate_on_collision: end an agent's episode at its first contact.
+    render_mode: ``None``, ``"human"`` or ``"rgb_array"``; render_size: (W, H) pixels.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "name": "nav_v0",
+                "is_parallelizable": True, "render_fps": 25}
+
+    def __init__(self, scenario: str = "swap_circle", dim: int = 2, *, dt: float = 0.02,
+                 substeps: int = 2, max_cycles: int | None = None, dynamics: str = "nominal",
+                 g_min: float = 0.5, g_span: float = 1.0, f_max: float = 0.3,
+                 disturbance: float = 0.0, obs_neighbors: int | None = None,
+                 obs_obstacles: int | None = None, reward_weights: dict | None = None,
+                 comfort_distance: float = 0.5, terminate_on_collision: bool = False,
+                 render_mode: str | None = None, render_size: tuple[int, int] = (480, 480),
+                 **scenario_kw):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None")
+        if not (dt > 0 and math.isfinite(dt)):
+            raise ValueError(f"dt must be a positive number, got {dt}")
+        if int(substeps) < 1:
+            raise ValueError("substeps must be >= 1")
+        Dynamics(1, dim, 1, dynamics, g_min=g_min)  # validates the kind and g_min early
+        Disturbance(1, dim, 1, disturbance)  # validates the bound early
+        self.scenario_name = scenario
+        self.scenario_kw = dict(scenario_kw)
+        self.dim = int(dim)
+        self.dt, self.substeps = float(dt), int(substeps)
+        self.dynamics_kind = dynamics
+        self.dynamics_params = dict(g_min=g_min, g_span=g_span, f_max=f_max)
+        self.w_max = float(disturbance)
+        unknown = set(reward_weights or {}) - set(DEFAULT_REWARD_WEIGHTS)
+        if unknown:
+            raise ValueError(f"unknown reward weights {sorted(unknown)}; valid: {sorted(DEFAULT_REWARD_WEIGHTS)}")
+        self.reward_weights = {**DEFAULT_REWARD_WEIGHTS, **(reward_weights or {})}
+        self.comfort_distance = float(comfort_distance)
+        self.terminate_on_collision = bool(terminate_on_collision)
+        self.render_mode = render_mode
+        self.render_size = tuple(render_size)
+        self.metadata = {**self.metadata, "name": f"nav{self.dim}d_v0"}
+
+        # A task drawn with a fixed seed fixes the spaces; reset redraws it from the
+        # env's RNG (random layouts change, sizes and bounds do not).
+        self.task = scenarios.make(scenario, dim=self.dim, rng=0, **scenario_kw)
+        n, m = self.task.n_agents, self.task.obstacles.m
+        self.possible_agents = [f"agent_{k}" for k in range(n)]
+        self._index = {a: k for k, a in enumerate(self.possible_agents)}
+        K = min(6, max(n - 1, 1)) if obs_neighbors is None else int(obs_neighbors)
+        M = min(m, 8) if obs_obstacles is None else int(obs_obstacles)
+        if K < 0 or M < 0:
+            raise ValueError("obs_neighbors and obs_obstacles must be >= 0")
+        self.obs_layout = ObsLayout(self.dim, K, M)
+        self.max_cycles = (int(math.ceil(self.task.horizon / self.dt - 1e-9))
+                           if max_cycles is None else int(max_cycles))
+        if self.max_cycles < 1:
+            raise ValueError("max_cycles must be >= 1")
+        obs_space = gymnasium.spaces.Box(-np.inf, np.inf, (self.obs_layout.size,), np.float32)
+        self.observation_spaces = {a: obs_space for a in self.possible_agents}
+        self.action_spaces = {
+            a: gymnasium.spaces.Box(-float(b), float(b), (self.dim,), np.float32)
+            for a, b in zip(self.possible_agents, self.task.action_bound)
+        }
+        self._action_low = -self.task.action_bound[:, None]
+        self._action_high = self.task.action_bound[:, None]
+        state_size = 1 + n * (3 * self.dim + 2) + m * (2 * self.dim + 1)
+        self.state_space = gymnasium.spaces.Box(-np.inf, np.inf, (state_size,), np.float32)
+        self._np_random, self._np_random_seed = None, None
+        self._renderer = None
+        self.overlays: dict = {}
+        self.agents: list[str] = []
+
+    # --- PettingZoo API -------------------------------------------------
+    def observation_space(self, agent):
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent):
+        return self.action_spaces[agent]
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None or self._np_random is None:
+            self._np_random, self._np_random_seed = seeding.np_random(seed)
+        rng = self._np_random
+        task = scenarios.make(self.scenario_name, dim=self.dim, rng=rng, **self.scenario_kw)
+        assert task.n_agents == len(self.possible_agents) and task.obstacles.m == self.task.obstacles.m
+        self.task = task
+        n, d, order = task.n_agents, self.dim, task.order
+        scale = float(np.ptp(np.vstack([task.start, task.target]), axis=0).max()) or 1.0
+        self.dynamics = Dynamics(n, d, order, self.dynamics_kind, rng=rng,
+                                 length_scale=scale, **self.dynamics_params)
+        self.disturbance = Disturbance(n, d, order, self.w_max, rng=rng)
+        self.world = make_world(task)
+        self.steps, self.t = 0, 0.0
+        self.pos = task.start.copy()
+        self.x2 = np.zeros((n, d))  # order 2: velocity state; order 1: last velocity
+        self.obstacle_pos, self.obstacle_vel = task.obstacles.state(0.0)
+        self.world.reset(self.pos, self.obstacle_pos, self.obstacle_vel)
+        self.monitor = TRASMonitor(task.t_c, task.target, task.target_radius, self.dt)
+        self.agents = list(self.possible_agents)
+        self.alive = np.ones(n, dtype=bool)
+        self.entered = np.zeros(n, dtype=bool)
+        self.clipped_steps = np.zeros(n, dtype=np.int64)
+        self.specs = [task.agent_spec(k, self.dt) for k in range(n)]
+        self._geom = pairwise_geometry(self.pos, task.body_radius, self.obstacle_pos, task.obstacles.radius)
+        self.monitor.observe_start(self.pos, self._geom)
+        self._dist = np.linalg.norm(self.pos - task.target, axis=1)
+        self.entered = self._dist <= task.target_radius
+        self.overlays = {}
+        obs = self._observe()
+        infos = {a: {"task": self.specs[k]} for k, a in enumerate(self.agents)}
+        return obs, infos
+
+    def _action_array(self, actions: dict) -> tuple[np.ndarray, np.ndarray]:
+        """Stack, check and clip the actions; raises before any state changes."""
+        n, d = len(self.possible_agents), self.dim
+        u = np.zeros((n, d))
+        for a in self.agents:
+            if a not in actions:
+                raise ValueError(f"no action for live agent {a}")
+            act = np.asarray(actions[a], dtype=np.float64)
+            if act.shape != (d,):
+                raise ValueError(f"action of {a} has shape {act.shape}, expected ({d},)")
+            if not np.all(np.isfinite(act)):
+                raise ValueError(f"action of {a} is not finite: {act} (env state left unchanged)")
+            u[self._index[a]] = act
+        clipped = np.any((u < self._action_low) | (u > self._action_high), axis=1)
+        return np.clip(u, self._action_low, self._action_high), clipped
+
+    def step(self, actions: dict):
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode; call reset()")
+        u, clipped = self._action_array(actions)
+        task = self.task
+        self.clipped_steps += clipped
+        u[~self.alive] = 0.0
+        h = self.dt / self.substeps
+        self.world.contacts.clear()
+        for s in range(self.substeps):
+            t0 = self.t + s * h
+            w = self.disturbance(t0)
+            if task.order == 1:
+                vel = self.dynamics.input_rate(self.pos, u) + w[:, 0]
+            else:
+                xbar = np.concatenate([self.pos, self.x2], axis=1)
+                self.x2 = self.x2 + h * (self.dynamics.input_rate(xbar, u) + w[:, 1])
+                vel = self.x2 + w[:, 0]
+            vel[~self.alive] = 0.0
+            op, ov = task.obstacles.state(t0)
+            self.pos, moved = self.world.move(self.pos, vel, op, ov, h)
+            # Contacts change velocities in the 2D world: carry that into x2.
+            self.x2 = moved if task.order == 1 else self.x2 + (moved - vel)
+        self.steps += 1
+        self.t = self.steps * self.dt  # no accumulated rounding
+        self.obstacle_pos, self.obstacle_vel = task.obstacles.state(self.t)
+        self._geom = pairwise_geometry(self.pos, task.body_radius, self.obstacle_pos, task.obstacles.radius)
+        per_agent = self.monitor.record(self.t, self.pos, self._geom, self.world.contacts)
+        rewards_arr, terms = self._rewards(per_agent)
+        obs = self._observe()
+
+        truncate = self.steps >= self.max_cycles
+        collided = per_agent["collided"]
+        done_now = collided & self.alive if self.terminate_on_collision else np.zeros_like(collided)
+        rewards, terminations, truncations, infos = {}, {}, {}, {}
+        for a in self.agents:
+            k = self._index[a]
+            rewards[a] = float(rewards_arr[k])
+            terminations[a] = bool(done_now[k])
+            truncations[a] = truncate
+            infos[a] = {
+                "task": self.specs[k],
+                "tras": {
+                    "t": self.t,
+                    "collided": bool(collided[k]),
+                    "in_target": bool(per_agent["in_target"][k]),
+                    "clearance_agents": float(self._geom.clearance_aa[k]),
+                    "clearance_obstacles": float(self._geom.clearance_ao[k]),
+                    "action_clipped": bool(clipped[k]),
+                },
+                "reward_terms": {name: float(v[k]) for name, v in terms.items()},
+            }
+        self.alive &= ~done_now
+        self.agents = [a for a in self.agents if not (terminations[a] or truncations[a])]
+        if self.render_mode == "human":
+            self.render()
+        return {a: obs[a] for a in rewards}, rewards, terminations, truncations, infos
+
+    def _observe(self) -> dict:
+        task = self.task
+        arr = build_observations(
+            self.obs_layout, self._geom, self.t, self.pos, self.x2, task.target, task.t_c,
+            task.social, self.obstacle_pos, self.obstacle_vel, task.obstacles.radius,
+            task.sensing_range)
+        return {a: arr[self._index[a]] for a in self.agents}
+
+    def _rewards(self, per_agent) -> tuple[np.ndarray, dict]:
+        task, wts = self.task, self.reward_weights
+        dist = np.linalg.norm(self.pos - task.target, axis=1)
+        inside = per_agent["in_target"]
+        late = (~inside) & (self.t >= task.t_c)
+        first_entry = inside & ~self.entered
+        self.entered |= inside
+        clearance = np.minimum(self._geom.clearance_aa, self._geom.clearance_ao)
+        terms = {
+            "progress": wts["progress"] * (self._dist - dist),
+            "reach": wts["reach"] * first_entry,
+            "collision": -wts["collision"] * per_agent["collided"],
+            "late": -wts["late"] * self.dt * late,
+            "proximity": -wts["proximity"] * self.dt * task.social
+            * np.maximum(0.0, self.comfort_distance - clearance),
+        }
+        self._dist = dist
+        return sum(terms.values()), terms
+
+    def state(self) -> np.ndarray:
+        task = self.task
+        agents = np.concatenate([self.pos, self.x2, task.target, task.t_c[:, None], task.social[:, None]], axis=1)
+        obstacles = np.concatenate([self.obstacle_pos, self.obstacle_vel, task.obstacles.radius[:, None]], axis=1)
+        return np.concatenate([[self.t], agents.ravel(), obstacles.ravel()]).astype(np.float32)
+
+    # --- rendering ------------------------------------------------------
+    def set_overlay(self, centres, radii, name: str = "tubes", color=None) -> None:
+        """Circles (2D) or spheres (3D) drawn by the renderer, e.g. STT tubes."""
+        self.overlays[name] = {"centres": np.asarray(centres, float).copy(),
+                               "radii": np.asarray(radii, float).copy(), "color": color}
+
+    def snapshot(self) -> dict:
+        """A read-only copy of what a renderer needs at this instant."""
+        task = self.task
+        return {
+            "t": self.t, "dim": self.dim, "pos": self.pos.copy(), "body_radius": task.body_radius,
+            "target": task.target, "target_radius": task.target_radius, "start": task.start,
+            "social": task.social, "obstacle_pos": self.obstacle_pos.copy(),
+            "obstacle_radius": task.obstacles.radius, "bounds": task.bounds,
+            "overlays": {k: dict(v) for k, v in self.overlays.items()},
+        }
+
+    def render(self):
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() called without a render_mode")
+            return None
+        if not hasattr(self, "pos"):
+            raise RuntimeError("call reset() before render()")
+        from .render import Renderer  # rendering is optional at import time
+
+        if self._renderer is None:
+            self._renderer = Renderer(self.render_mode, self.render_size, self.task)
+        return self._renderer.draw(self.snapshot())
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

@@ -1,0 +1,183 @@
+"""Physics backends. A world moves agent bodies with given velocities for one
+physics sub-step, places the obstacles where their closed-form motion says, and
+reports the contacts of that sub-step.
+
+* :class:`Pymunk2DWorld` – agents are dynamic pymunk circles, obstacles kinematic
+  circles, optional static arena walls. Contacts come from pymunk collision
+  handlers; pymunk also resolves them (bodies push each other).
+* :class:`PointMass3DWorld` – numpy point masses with spherical bodies; contacts
+  are detected geometrically (overlap of bodies) and not resolved.
+
+Both read and write all bodies at once through arrays (pymunk's batch API for
+the 2D world), so the per-step Python work does not grow with per-body calls.
+Worlds never import rendering, sensing or policies.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pymunk
+import pymunk.batch as batch
+
+from .task import Task
+
+AGENT, OBSTACLE, WALL = 1, 2, 3
+
+
+class ContactLog:
+    """Contacts seen during one env step (over all its physics sub-steps)."""
+
+    def __init__(self, n: int):
+        self.n = n
+        self.clear()
+
+    def clear(self) -> None:
+        self.agent_agent: set[tuple[int, int]] = set()
+        self.agent_obstacle: set[tuple[int, int]] = set()
+        self.agent_wall: set[int] = set()
+
+    def agents_in_contact(self) -> np.ndarray:
+        hit = np.zeros(self.n, dtype=bool)
+        for i, j in self.agent_agent:
+            hit[i] = hit[j] = True
+        for i, _ in self.agent_obstacle:
+            hit[i] = True
+        for i in self.agent_wall:
+            hit[i] = True
+        return hit
+
+    def count(self) -> int:
+        return len(self.agent_agent) + len(self.agent_obstacle) + len(self.agent_wall)
+
+
+class Pymunk2DWorld:
+    """2D pymunk world. Agent velocities are set each sub-step (the dynamics
+    module turns inputs into velocities); pymunk integrates positions and
+    resolves contacts."""
+
+    dim = 2
+
+    def __init__(self, task: Task):
+        self.n, self.m = task.n_agents, task.obstacles.m
+        self.space = pymunk.Space()
+        self.space.gravity = (0.0, 0.0)
+        self.contacts = ContactLog(self.n)
+        self.agent_bodies: list[pymunk.Body] = []
+        for k in range(self.n):
+            rho = float(task.body_radius[k])
+            mass = 1.0
+            body = pymunk.Body(mass, pymunk.moment_for_circle(mass, 0.0, rho))
+            shape = pymunk.Circle(body, rho)
+            shape.collision_type = AGENT
+            shape.elasticity, shape.friction = 0.0, 0.0
+            shape.index = k
+            self.space.add(body, shape)
+            self.agent_bodies.append(body)
+        for j in range(self.m):
+            body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+            shape = pymunk.Circle(body, float(task.obstacles.radius[j]))
+            shape.collision_type = OBSTACLE
+            shape.elasticity, shape.friction = 0.0, 0.0
+            shape.index = j
+            self.space.add(body, shape)
+        if task.walls:
+            (x0, y0), (x1, y1) = task.bounds
+            corners = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
+            for a, b in zip(corners, corners[1:] + corners[:1]):
+                seg = pymunk.Segment(self.space.static_body, a, b, 0.01)
+                seg.collision_type = WALL
+                seg.elasticity, seg.friction = 0.0, 0.0
+                self.space.add(seg)
+        self.space.on_collision(AGENT, AGENT, pre_solve=self._on_agent_agent)
+        self.space.on_collision(AGENT, OBSTACLE, pre_solve=self._on_agent_obstacle)
+        self.space.on_collision(AGENT, WALL, pre_solve=self._on_agent_wall)
+        # Batch buffers: records are [x, y, vx, vy] per body in insertion order
+        # (agents first, then obstacles; walls live on the static body).
+        self._fields = batch.BodyFields.POSITION | batch.BodyFields.VELOCITY
+        self._records = np.zeros((self.n + self.m, 4))
+        self._set_buf = batch.Buffer()
+        self._set_buf.set_float_buf(self._records)
+        self._get_buf = batch.Buffer()
+
+    # pymunk calls these while two shapes touch (every sub-step of the contact)
+    def _on_agent_agent(self, arbiter, space, data):
+        a, b = arbiter.shapes
+        self.contacts.agent_agent.add((min(a.index, b.index), max(a.index, b.index)))
+
+    def _on_agent_obstacle(self, arbiter, space, data):
+        a, b = arbiter.shapes
+        if a.collision_type != AGENT:
+            a, b = b, a
+        self.contacts.agent_obstacle.add((a.index, b.index))
+
+    def _on_agent_wall(self, arbiter, space, data):
+        a, b = arbiter.shapes
+        self.contacts.agent_wall.add(a.index if a.collision_type == AGENT else b.index)
+
+    def reset(self, pos: np.ndarray, obstacle_pos: np.ndarray, obstacle_vel: np.ndarray) -> None:
+        self._records[:] = 0.0
+        self._write(pos, np.zeros_like(pos), obstacle_pos, obstacle_vel)
+
+    def _write(self, pos, vel, obstacle_pos, obstacle_vel) -> None:
+        rec = self._records
+        rec[: self.n, 0:2] = pos
+        rec[: self.n, 2:4] = vel
+        rec[self.n :, 0:2] = obstacle_pos
+        rec[self.n :, 2:4] = obstacle_vel
+        batch.set_space_bodies(self.space, self._fields, self._set_buf)
+
+    def move(self, pos, vel, obstacle_pos, obstacle_vel, dt: float):
+        """Set agents moving at ``vel`` from ``pos`` and obstacles at their
+        closed-form state, step ``dt``; return agent positions and velocities."""
+        self._write(pos, vel, obstacle_pos, obstacle_vel)
+        self.space.step(dt)
+        self._get_buf.clear()
+        batch.get_space_bodies(self.space, self._fields, self._get_buf)
+        out = np.frombuffer(self._get_buf.float_buf(), dtype=np.float64).reshape(-1, 4)
+        return out[: self.n, 0:2].copy(), out[: self.n, 2:4].copy()
+
+
+class PointMass3DWorld:
+    """Point masses in ``dim`` dimensions (3 by default) integrated with numpy;
+    spherical bodies; contacts detected geometrically at every sub-step."""
+
+    def __init__(self, task: Task):
+        self.dim = task.dim
+        self.n, self.m = task.n_agents, task.obstacles.m
+        self.body_radius = task.body_radius.copy()
+        self.obstacle_radius = task.obstacles.radius.copy()
+        self.bounds = task.bounds if task.walls else None
+        self.contacts = ContactLog(self.n)
+        self._iu = np.triu_indices(self.n, 1)
+        self._contact_aa = (self.body_radius[:, None] + self.body_radius[None, :])[self._iu]
+        self._contact_ao = self.body_radius[:, None] + self.obstacle_radius[None, :]
+
+    def reset(self, pos, obstacle_pos, obstacle_vel) -> None:
+        pass
+
+    def move(self, pos, vel, obstacle_pos, obstacle_vel, dt: float):
+        new = pos + dt * vel  # explicit position update with the sub-step velocity
+        if self.bounds is not None:
+            lo = self.bounds[0] + self.body_radius[:, None]
+            hi = self.bounds[1] - self.body_radius[:, None]
+            out = (new < lo) | (new > hi)
+            if np.any(out):
+                for k in np.nonzero(out.any(axis=1))[0]:
+                    self.contacts.agent_wall.add(int(k))
+                new = np.clip(new, lo, hi)
+        if self.n > 1:
+            dist = np.linalg.norm(new[:, None, :] - new[None, :, :], axis=-1)[self._iu]
+            hit = np.nonzero(dist < self._contact_aa)[0]
+            for h in hit:
+                self.contacts.agent_agent.add((int(self._iu[0][h]), int(self._iu[1][h])))
+        if self.m:
+            obs_new = obstacle_pos + dt * obstacle_vel
+            dist = np.linalg.norm(new[:, None, :] - obs_new[None, :, :], axis=-1)
+            for i, j in np.argwhere(dist < self._contact_ao):
+                self.contacts.agent_obstacle.add((int(i), int(j)))
+        return new, (new - pos) / dt
+
+
+def make_world(task: Task):
+    """The physics backend of a task: pymunk in 2D, point masses otherwise."""
+    return Pymunk2DWorld(task) if task.dim == 2 else PointMass3DWorld(task)
