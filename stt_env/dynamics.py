@@ -29,16 +29,21 @@ import numpy as np
 DYNAMICS_KINDS = ("nominal", "randomized")
 
 
+def check_dynamics(kind: str, g_min: float) -> None:
+    """Raise ``ValueError`` for an unknown dynamics kind or a g_min <= 0."""
+    if kind not in DYNAMICS_KINDS:
+        raise ValueError(f"dynamics must be one of {DYNAMICS_KINDS}, got {kind!r}")
+    if not g_min > 0:
+        raise ValueError(f"g_min must be > 0 (Assumption 2), got {g_min}")
+
+
 class Dynamics:
     """Input-stage f and g of all agents, arrays ``(n, ...)``."""
 
     def __init__(self, n: int, dim: int, order: int, kind: str = "nominal", *,
                  rng: np.random.Generator | None = None, g_min: float = 0.5,
                  g_span: float = 1.0, f_max: float = 0.3, length_scale: float = 1.0):
-        if kind not in DYNAMICS_KINDS:
-            raise ValueError(f"dynamics must be one of {DYNAMICS_KINDS}, got {kind!r}")
-        if g_min <= 0:
-            raise ValueError("g_min must be > 0 (Assumption 2)")
+        check_dynamics(kind, g_min)
         self.n, self.dim, self.order, self.kind = n, dim, order, kind
         self.g_min = float(g_min)
         self.nominal = kind == "nominal"
@@ -74,6 +79,11 @@ class Dynamics:
         return f + np.einsum("nij,nj->ni", g, u)
 
 
+def check_disturbance(w_max: float) -> None:
+    if not (np.isfinite(w_max) and w_max >= 0):
+        raise ValueError(f"disturbance bound must be finite and >= 0, got {w_max}")
+
+
 class Disturbance:
     """Bounded, step-size-independent disturbance w_z(t), one per agent and stage."""
 
@@ -81,8 +91,7 @@ class Disturbance:
 
     def __init__(self, n: int, dim: int, order: int, w_max: float,
                  rng: np.random.Generator | None = None):
-        if not np.isfinite(w_max) or w_max < 0:
-            raise ValueError(f"disturbance bound must be finite and >= 0, got {w_max}")
+        check_disturbance(w_max)
         self.w_max = float(w_max)
         self.shape = (n, order, dim)
         if self.w_max == 0.0:

@@ -16,7 +16,7 @@ from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
 from . import scenarios
-from .dynamics import Disturbance, Dynamics
+from .dynamics import Disturbance, Dynamics, check_disturbance, check_dynamics
 from .monitor import TRASMonitor
 from .sensing import ObsLayout, build_observations, pairwise_geometry
 from .worlds import make_world
@@ -54,7 +54,7 @@ class NavEnv(ParallelEnv):
                 "is_parallelizable": True, "render_fps": 25}
 
     def __init__(self, scenario: str = "swap_circle", dim: int = 2, *, dt: float = 0.02,
-                 substeps: int = 2, max_cycles: int | None = None, dynamics: str = "nominal",
+                 substeps: int = 1, max_cycles: int | None = None, dynamics: str = "nominal",
                  g_min: float = 0.5, g_span: float = 1.0, f_max: float = 0.3,
                  disturbance: float = 0.0, obs_neighbors: int | None = None,
                  obs_obstacles: int | None = None, reward_weights: dict | None = None,
@@ -67,8 +67,8 @@ class NavEnv(ParallelEnv):
             raise ValueError(f"dt must be a positive number, got {dt}")
         if int(substeps) < 1:
             raise ValueError("substeps must be >= 1")
-        Dynamics(1, dim, 1, dynamics, g_min=g_min)  # validates the kind and g_min early
-        Disturbance(1, dim, 1, disturbance)  # validates the bound early
+        check_dynamics(dynamics, g_min)
+        check_disturbance(disturbance)
         self.scenario_name = scenario
         self.scenario_kw = dict(scenario_kw)
         self.dim = int(dim)
@@ -158,18 +158,23 @@ class NavEnv(ParallelEnv):
 
     def _action_array(self, actions: dict) -> tuple[np.ndarray, np.ndarray]:
         """Stack, check and clip the actions; raises before any state changes."""
-        n, d = len(self.possible_agents), self.dim
-        u = np.zeros((n, d))
-        for a in self.agents:
-            if a not in actions:
-                raise ValueError(f"no action for live agent {a}")
-            act = np.asarray(actions[a], dtype=np.float64)
-            if act.shape != (d,):
-                raise ValueError(f"action of {a} has shape {act.shape}, expected ({d},)")
-            if not np.all(np.isfinite(act)):
-                raise ValueError(f"action of {a} is not finite: {act} (env state left unchanged)")
-            u[self._index[a]] = act
-        clipped = np.any((u < self._action_low) | (u > self._action_high), axis=1)
+        try:
+            live = np.asarray([actions[a] for a in self.agents], dtype=np.float64)
+        except KeyError as err:
+            raise ValueError(f"no action for live agent {err.args[0]}") from None
+        except ValueError as err:  # ragged shapes
+            raise ValueError(f"actions must all have shape ({self.dim},): {err}") from None
+        if live.shape != (len(self.agents), self.dim):
+            raise ValueError(f"actions must have shape ({self.dim},) per agent, got {live.shape[1:]}")
+        if not np.isfinite(live).all():
+            bad = self.agents[int(np.nonzero(~np.isfinite(live).all(axis=1))[0][0])]
+            raise ValueError(f"action of {bad} is not finite: {actions[bad]} (env state left unchanged)")
+        if len(self.agents) == len(self.possible_agents):
+            u = live
+        else:
+            u = np.zeros((len(self.possible_agents), self.dim))
+            u[[self._index[a] for a in self.agents]] = live
+        clipped = ((u < self._action_low) | (u > self._action_high)).any(axis=1)
         return np.clip(u, self._action_low, self._action_high), clipped
 
     def step(self, actions: dict):
@@ -183,14 +188,19 @@ class NavEnv(ParallelEnv):
         self.world.contacts.clear()
         for s in range(self.substeps):
             t0 = self.t + s * h
-            w = self.disturbance(t0)
             if task.order == 1:
-                vel = self.dynamics.input_rate(self.pos, u) + w[:, 0]
+                vel = self.dynamics.input_rate(self.pos, u)
             else:
                 xbar = np.concatenate([self.pos, self.x2], axis=1)
-                self.x2 = self.x2 + h * (self.dynamics.input_rate(xbar, u) + w[:, 1])
-                vel = self.x2 + w[:, 0]
-            vel[~self.alive] = 0.0
+                self.x2 = self.x2 + h * self.dynamics.input_rate(xbar, u)
+                vel = self.x2
+            if self.w_max > 0.0:
+                w = self.disturbance(t0)
+                if task.order == 2:
+                    self.x2 += h * w[:, 1]
+                vel = vel + w[:, 0]
+            if not self.alive.all():
+                vel[~self.alive] = 0.0
             op, ov = task.obstacles.state(t0)
             self.pos, moved = self.world.move(self.pos, vel, op, ov, h)
             # Contacts change velocities in the 2D world: carry that into x2.
@@ -207,23 +217,24 @@ class NavEnv(ParallelEnv):
         collided = per_agent["collided"]
         done_now = collided & self.alive if self.terminate_on_collision else np.zeros_like(collided)
         rewards, terminations, truncations, infos = {}, {}, {}, {}
+        # Transpose columns to per-agent rows once (C loops), then cheap dicts.
+        tras_keys = ("collided", "in_target", "clearance_agents", "clearance_obstacles", "action_clipped")
+        tras_rows = list(zip(collided.tolist(), per_agent["in_target"].tolist(),
+                             self._geom.clearance_aa.tolist(), self._geom.clearance_ao.tolist(),
+                             clipped.tolist()))
+        term_keys = tuple(terms)
+        term_rows = list(zip(*(np.asarray(v, dtype=float).tolist() for v in terms.values())))
+        reward_list, done_list = rewards_arr.tolist(), done_now.tolist()
+        t = self.t
         for a in self.agents:
             k = self._index[a]
-            rewards[a] = float(rewards_arr[k])
-            terminations[a] = bool(done_now[k])
+            rewards[a] = reward_list[k]
+            terminations[a] = done_list[k]
             truncations[a] = truncate
-            infos[a] = {
-                "task": self.specs[k],
-                "tras": {
-                    "t": self.t,
-                    "collided": bool(collided[k]),
-                    "in_target": bool(per_agent["in_target"][k]),
-                    "clearance_agents": float(self._geom.clearance_aa[k]),
-                    "clearance_obstacles": float(self._geom.clearance_ao[k]),
-                    "action_clipped": bool(clipped[k]),
-                },
-                "reward_terms": {name: float(v[k]) for name, v in terms.items()},
-            }
+            tras = dict(zip(tras_keys, tras_rows[k]))
+            tras["t"] = t
+            infos[a] = {"task": self.specs[k], "tras": tras,
+                        "reward_terms": dict(zip(term_keys, term_rows[k]))}
         self.alive &= ~done_now
         self.agents = [a for a in self.agents if not (terminations[a] or truncations[a])]
         if self.render_mode == "human":
@@ -240,7 +251,7 @@ class NavEnv(ParallelEnv):
 
     def _rewards(self, per_agent) -> tuple[np.ndarray, dict]:
         task, wts = self.task, self.reward_weights
-        dist = np.linalg.norm(self.pos - task.target, axis=1)
+        dist = per_agent["dist_to_target"]
         inside = per_agent["in_target"]
         late = (~inside) & (self.t >= task.t_c)
         first_entry = inside & ~self.entered

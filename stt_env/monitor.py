@@ -54,7 +54,8 @@ class TRASMonitor:
         """Record the state at time ``t`` after a step; return per-agent arrays."""
         self.steps += 1
         self.t = t
-        inside = self.in_target(pos)
+        dist = np.linalg.norm(pos - self.target, axis=1)
+        inside = dist <= self.target_radius
         collided = contacts.agents_in_contact()
         if collided.any():
             self.contact_steps += collided
@@ -66,12 +67,11 @@ class TRASMonitor:
         # Small tolerance: the step grid may put t a rounding error below t_c.
         self.ever_outside_after_tc |= (~inside) & (t >= self.t_c - 1e-9)
         self._clearances(geom)
-        return {"collided": collided, "in_target": inside,
+        return {"collided": collided, "in_target": inside, "dist_to_target": dist,
                 "clearance_agents": geom.clearance_aa, "clearance_obstacles": geom.clearance_ao}
 
     def summary(self) -> dict:
         reach = np.where(np.isfinite(self.last_outside), self.last_outside + self.dt, 0.0)
-        reach = np.where(self.last_outside == -np.inf, 0.0, reach)
         stayed = self.last_outside < self.t  # inside at the final step
         reach = np.where(stayed, reach, np.inf)
         horizon_ok = self.t >= self.t_c.max() - 1e-9

@@ -38,6 +38,10 @@ class ObstacleSet:
     e1: np.ndarray  # (m, dim) orbit plane
     e2: np.ndarray  # (m, dim)
 
+    def __post_init__(self):
+        self.moving = bool(np.any(self.kind != self.STATIC))
+        self._static_state = None
+
     @property
     def m(self) -> int:
         return int(self.radius.shape[0])
@@ -103,10 +107,17 @@ class ObstacleSet:
                         raise ValueError("a linear obstacle's box must be wider than its diameter")
             if spec:
                 raise ValueError(f"unknown obstacle keys {sorted(spec)}")
+        out.__post_init__()  # kinds are known only now
         return out
 
     def state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Positions and velocities ``(m, dim)`` of all obstacles at time ``t``."""
+        if not self.moving:  # static sets: the same (read-only) arrays every call
+            if self._static_state is None:
+                pos, vel = self.p0.copy(), np.zeros_like(self.p0)
+                pos.flags.writeable = vel.flags.writeable = False
+                self._static_state = (pos, vel)
+            return self._static_state
         pos = self.p0.copy()
         vel = np.zeros_like(self.p0)
         lin = self.kind == self.LINEAR

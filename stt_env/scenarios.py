@@ -51,8 +51,8 @@ def _swap_cube(rng, cube_side=8.0, ball_radius=1.2):
     """8 UAVs at the corners of a cube swap to the diagonally opposite corner."""
     h = cube_side / 2.0
     corners = np.array([[x, y, z] for z in (-h, h) for y in (-h, h) for x in (-h, h)])
-    # Order the corners around the cube so agents 1 and 5 are opposite corners of
-    # one face (as the paper's yellow pair) and every agent's target is -start.
+    # Every agent's target is the opposite corner (-start); agents 1 and 5 (the
+    # egoistic pair of the paper) are each other's opposite corners.
     start = corners[[0, 1, 3, 2, 7, 6, 4, 5]]
     n = 8
     return dict(
@@ -214,7 +214,8 @@ def make(name: str, dim: int | None = None, rng: np.random.Generator | int | Non
     builder, allowed_dims = _BUILDERS[_check_name(name)]
     dim = allowed_dims[0] if dim is None else int(dim)
     if dim not in allowed_dims:
-        raise ValueError(f"scenario {name!r} exists in {allowed_dims}D, not {dim}D")
+        where = " and ".join(f"{d}D" for d in allowed_dims)
+        raise ValueError(f"scenario {name!r} exists in {where}, not in {dim}D")
     valid = valid_kwargs(name)
     unknown = sorted(set(kw) - set(valid))
     if unknown:

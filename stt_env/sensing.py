@@ -103,19 +103,20 @@ def pairwise_geometry(pos, body_radius, obs_pos, obs_radius) -> Geometry:
 
 
 def _nearest(dist: np.ndarray, count: int, sensing_range: float):
-    """Indices ``(n, count)`` of the ``count`` smallest entries per row, sorted,
-    and the mask of those within range (slots beyond the row length masked)."""
+    """Indices ``(n, count)`` of the ``count`` smallest entries per row, sorted
+    (ties by index), and the mask of those within range; slots beyond the row
+    length are masked."""
     n, cols = dist.shape
     take = min(count, cols)
     if take == 0:
         return np.zeros((n, count), dtype=np.int64), np.zeros((n, count), dtype=bool)
-    if take < cols:
+    rows = np.arange(n)[:, None]
+    if take < cols and cols > 64:  # partial selection pays off only for long rows
         part = np.argpartition(dist, take - 1, axis=1)[:, :take]
+        idx = part[rows, np.argsort(dist[rows, part], axis=1, kind="stable")]
     else:
-        part = np.broadcast_to(np.arange(cols), (n, cols))
-    order = np.argsort(np.take_along_axis(dist, part, axis=1), axis=1, kind="stable")
-    idx = np.take_along_axis(part, order, axis=1)
-    mask = np.take_along_axis(dist, idx, axis=1) <= sensing_range
+        idx = np.argsort(dist, axis=1, kind="stable")[:, :take]
+    mask = dist[rows, idx] <= sensing_range
     if take < count:
         pad = count - take
         idx = np.concatenate([idx, np.zeros((n, pad), dtype=idx.dtype)], axis=1)
@@ -148,8 +149,8 @@ def build_observations(layout: ObsLayout, geom: Geometry, t: float, pos, vel, ta
             tok[:] = 0.0
             continue
         m = mask[..., None]
-        tok[..., 0:d] = np.where(m, other_pos[idx] - pos[:, None, :], 0.0)
-        tok[..., d : 2 * d] = np.where(m, other_vel[idx] - vel[:, None, :], 0.0)
-        tok[..., 2 * d] = np.where(mask, scalar[idx], 0.0)
+        tok[..., 0:d] = (other_pos[idx] - pos[:, None, :]) * m
+        tok[..., d : 2 * d] = (other_vel[idx] - vel[:, None, :]) * m
+        tok[..., 2 * d] = scalar[idx] * mask
         tok[..., 2 * d + 1] = mask
     return out

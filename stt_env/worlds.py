@@ -133,8 +133,8 @@ class Pymunk2DWorld:
         self.space.step(dt)
         self._get_buf.clear()
         batch.get_space_bodies(self.space, self._fields, self._get_buf)
-        out = np.frombuffer(self._get_buf.float_buf(), dtype=np.float64).reshape(-1, 4)
-        return out[: self.n, 0:2].copy(), out[: self.n, 2:4].copy()
+        out = np.frombuffer(self._get_buf.float_buf(), dtype=np.float64).reshape(-1, 4)[: self.n].copy()
+        return out[:, 0:2], out[:, 2:4]
 
 
 class PointMass3DWorld:

@@ -1,0 +1,297 @@
+"""Behaviour of the environment: determinism, contacts, dynamics bounds, validation."""
+
+import numpy as np
+import pytest
+
+from policies import make_policy
+from stt_env import nav2d_v0, nav3d_v0, scenarios
+from stt_env.dynamics import Disturbance, Dynamics
+
+
+def _random_actions(env, rng):
+    return {a: rng.uniform(-1, 1, env.unwrapped.dim).astype(np.float32) for a in env.agents}
+
+
+@pytest.mark.parametrize("mod,name", [(nav2d_v0, "random_swap"), (nav3d_v0, "random_swap"),
+                                      (nav2d_v0, "arena")])
+def test_same_seed_same_actions_is_bit_identical_for_1000_steps(mod, name):
+    kw = dict(scenario=name, max_cycles=1000, dynamics="randomized", disturbance=0.3)
+    runs = []
+    for _ in range(2):
+        env = mod.parallel_env(**kw)
+        obs, _ = env.reset(seed=123)
+        rng = np.random.default_rng(7)
+        trace = [np.stack([obs[a] for a in env.possible_agents])]
+        for _ in range(1000):
+            obs, *_ = env.step(_random_actions(env, rng))
+            trace.append(np.stack([obs[a] for a in env.possible_agents]))
+        assert not env.agents  # truncated exactly at max_cycles
+        runs.append(np.stack(trace))
+    assert runs[0].shape[0] == 1001
+    assert np.array_equal(runs[0], runs[1])
+
+
+def test_different_seed_changes_layout_and_obstacle_motion():
+    env = nav2d_v0.parallel_env(scenario="random_swap", n_agents=6, n_obstacles=2)
+    env.reset(seed=1)
+    start1 = env.unwrapped.task.start.copy()
+    ob1 = env.unwrapped.task.obstacles.state(3.0)[0]
+    env.reset(seed=2)
+    assert not np.allclose(start1, env.unwrapped.task.start)
+    assert not np.allclose(ob1, env.unwrapped.task.obstacles.state(3.0)[0])
+
+
+def test_no_global_rng_is_touched():
+    np.random.seed(5)
+    before = np.random.get_state()[1].copy()
+    env = nav2d_v0.parallel_env(scenario="random_swap", dynamics="randomized", disturbance=0.1)
+    env.reset(seed=0)
+    env.step(_random_actions(env, np.random.default_rng(0)))
+    assert np.array_equal(before, np.random.get_state()[1])
+
+
+def _head_on(mod, **kw):
+    """Two agents facing each other, driven straight at each other."""
+    env = mod.parallel_env(scenario="random_swap", n_agents=2, max_cycles=400, **kw)
+    obs, infos = env.reset(seed=0)
+    return env, obs, infos
+
+
+@pytest.mark.parametrize("mod", [nav2d_v0, nav3d_v0])
+def test_head_on_agents_collide_and_are_reported(mod):
+    env, obs, infos = _head_on(mod)
+    pol = make_policy("nominal", env)
+    pol.reset(obs, infos)
+    seen = False
+    while env.agents:
+        obs, _, _, _, infos = env.step(pol.act(obs))
+        seen |= any(i["tras"]["collided"] for i in infos.values())
+    summary = env.unwrapped.monitor.summary()
+    assert seen
+    assert not summary["collision_free"] and not summary["success"]
+    assert ("agent", 0, 1) in summary["contact_pairs"]
+    assert summary["min_clearance_agents"] <= 0.0
+
+
+@pytest.mark.parametrize("mod", [nav2d_v0, nav3d_v0])
+def test_agent_driven_into_obstacle_is_reported(mod):
+    env = mod.parallel_env(scenario="random_swap", n_agents=2, n_obstacles=1, max_cycles=300)
+    obs, infos = env.reset(seed=3)
+    base = env.unwrapped
+    steps = 0
+    while env.agents:
+        o = base.obstacle_pos[0]
+        act = {}
+        for a in env.agents:
+            k = base.possible_agents.index(a)
+            v = o - base.pos[k]
+            bound = infos[a]["task"]["action_high"][0]
+            if base.task.order == 1:
+                act[a] = np.clip(3.0 * v, -bound, bound)
+            else:
+                act[a] = np.clip(4.0 * v - 3.0 * base.x2[k], -bound, bound)
+        obs, _, _, _, infos = env.step(act)
+        steps += 1
+        if any(c[0] == "obstacle" for c in base.monitor.contact_pairs):
+            break
+    assert any(c[0] == "obstacle" for c in base.monitor.contact_pairs), steps
+    assert base.monitor.summary()["min_clearance_obstacles"] <= 0.0
+
+
+def test_isolated_agents_reaching_targets_succeed():
+    """The success flag can be true: nominal agents that never meet all arrive."""
+    env = nav2d_v0.parallel_env(scenario="random_swap", n_agents=1)
+    obs, infos = env.reset(seed=0)
+    pol = make_policy("nominal", env)
+    pol.reset(obs, infos)
+    while env.agents:
+        obs, *_ = env.step(pol.act(obs))
+    s = env.unwrapped.monitor.summary()
+    assert s["success"] and s["collision_free"] and s["all_reached_by_tc"]
+    assert s["reach_time"][0] <= s["t_c"][0]
+
+
+@pytest.mark.parametrize("dim,order", [(2, 1), (2, 2), (3, 1), (3, 2)])
+def test_randomized_dynamics_respect_g_min_over_1000_draws(dim, order):
+    rng = np.random.default_rng(0)
+    g_min = 0.4
+    worst = np.inf
+    for _ in range(1000):
+        dyn = Dynamics(3, dim, order, "randomized", rng=rng, g_min=g_min, length_scale=5.0)
+        xbar = rng.normal(scale=10.0, size=(3, dim * order))
+        _, g = dyn.f_g(xbar)
+        sym = 0.5 * (g + np.swapaxes(g, 1, 2))
+        worst = min(worst, np.linalg.eigvalsh(sym).min())
+        assert np.all(np.isfinite(dyn.input_rate(xbar, np.ones((3, dim)))))
+    assert worst >= g_min - 1e-12
+    assert worst < g_min + 0.05  # the bound is tight, not loose by construction
+
+
+def test_randomized_dynamics_are_not_nominal():
+    dyn = Dynamics(4, 2, 1, "randomized", rng=np.random.default_rng(1))
+    u = np.ones((4, 2))
+    assert not np.allclose(dyn.input_rate(np.zeros((4, 2)), u), u)
+
+
+@pytest.mark.parametrize("order", [1, 2])
+def test_disturbance_never_exceeds_its_bound(order):
+    dist = Disturbance(10, 3, order, 0.7, rng=np.random.default_rng(0))
+    ts = np.linspace(0.0, 200.0, 20001)
+    norms = np.array([np.linalg.norm(dist(t), axis=-1).max() for t in ts])
+    assert norms.max() <= 0.7 + 1e-12
+    assert norms.max() > 0.5  # and it is not trivially small
+
+
+def test_disturbance_is_independent_of_step_size():
+    dist = Disturbance(2, 2, 1, 0.5, rng=np.random.default_rng(3))
+    coarse = [dist(t) for t in np.arange(0, 2.0, 0.1)]
+    fine = [dist(t) for t in np.arange(0, 2.0, 0.001)][::100]
+    assert np.allclose(coarse, fine)
+
+
+def test_env_disturbance_moves_a_still_agent_by_at_most_its_bound():
+    w_max = 0.3
+    env = nav2d_v0.parallel_env(scenario="random_swap", n_agents=3, disturbance=w_max, max_cycles=200)
+    env.reset(seed=0)
+    base = env.unwrapped
+    for _ in range(200):
+        before = base.pos.copy()
+        env.step({a: np.zeros(2, np.float32) for a in env.agents})
+        step_len = np.linalg.norm(base.pos - before, axis=1)
+        assert np.all(step_len <= w_max * base.dt + 1e-9)
+    assert np.any(step_len > 0)
+
+
+def test_nan_action_raises_naming_agent_and_leaves_state_unchanged():
+    env = nav2d_v0.parallel_env(scenario="swap_circle")
+    env.reset(seed=0)
+    env.step({a: np.ones(2, np.float32) for a in env.agents})
+    base = env.unwrapped
+    pos, x2, t, steps = base.pos.copy(), base.x2.copy(), base.t, base.steps
+    state = base.state().copy()
+    bad = {a: np.ones(2, np.float32) for a in env.agents}
+    bad["agent_3"] = np.array([np.nan, 0.0], np.float32)
+    with pytest.raises(ValueError, match="agent_3"):
+        env.step(bad)
+    bad["agent_3"] = np.array([np.inf, 0.0], np.float32)
+    with pytest.raises(ValueError, match="agent_3"):
+        env.step(bad)
+    assert np.array_equal(pos, base.pos) and np.array_equal(x2, base.x2)
+    assert (t, steps) == (base.t, base.steps)
+    assert np.array_equal(state, base.state())
+
+
+def test_out_of_range_actions_are_clipped_and_counted():
+    env = nav2d_v0.parallel_env(scenario="swap_circle")
+    env.reset(seed=0)
+    base = env.unwrapped
+    bound = base.task.action_bound[0]
+    act = {a: np.zeros(2, np.float32) for a in env.agents}
+    act["agent_0"] = np.array([100.0, 0.0], np.float32)
+    before = base.pos[0].copy()
+    _, _, _, _, infos = env.step(act)
+    assert infos["agent_0"]["tras"]["action_clipped"] and not infos["agent_1"]["tras"]["action_clipped"]
+    assert base.clipped_steps[0] == 1 and base.clipped_steps[1:].sum() == 0
+    assert np.linalg.norm(base.pos[0] - before) <= bound * base.dt + 1e-9
+
+
+def test_infos_carry_task_tras_and_reward_terms():
+    env = nav2d_v0.parallel_env(scenario="arena")
+    obs, infos = env.reset(seed=0)
+    task = infos["agent_0"]["task"]
+    for key in ("start", "target", "target_radius", "t_c", "social", "body_radius", "order",
+                "action_low", "action_high"):
+        assert key in task
+    assert task["t_c"] == 120.0 and task["social"] == 0.7
+    _, rewards, _, _, infos = env.step({a: np.zeros(2, np.float32) for a in env.agents})
+    for a in env.agents:
+        assert set(infos[a]["tras"]) >= {"collided", "in_target", "clearance_agents", "clearance_obstacles"}
+        terms = infos[a]["reward_terms"]
+        assert set(terms) == {"progress", "reach", "collision", "late", "proximity"}
+        assert rewards[a] == pytest.approx(sum(terms.values()))
+
+
+def test_obs_layout_unpack_names_the_fields():
+    env = nav2d_v0.parallel_env(scenario="swap_circle", obs_neighbors=3)
+    obs, infos = env.reset(seed=0)
+    lay = env.unwrapped.obs_layout
+    view = lay.unpack(obs["agent_0"])
+    spec = infos["agent_0"]["task"]
+    assert np.allclose(view["pos"], spec["start"], atol=1e-5)
+    assert np.allclose(view["target_offset"], spec["target"] - spec["start"], atol=1e-5)
+    assert view["time_to_go"][0] == pytest.approx(spec["t_c"])
+    assert view["nbr_rel_pos"].shape == (3, 2) and view["obs_mask"].shape == (0,)
+    # nearest neighbours first; swap_circle neighbours are 6.1 m apart, beyond the range
+    assert np.all(view["nbr_mask"] == 0)
+    env2 = nav2d_v0.parallel_env(scenario="swap_circle", obs_neighbors=3, sensing_range=7.0)
+    obs2, _ = env2.reset(seed=0)
+    v2 = lay.unpack(obs2["agent_0"])
+    assert v2["nbr_mask"].tolist() == [1, 1, 0]
+    d = np.linalg.norm(v2["nbr_rel_pos"], axis=1)
+    assert d[0] <= d[1] and np.allclose(v2["nbr_social"][:2], 0.99)
+    batch = np.stack([obs2[a] for a in env2.possible_agents])
+    assert lay.unpack(batch)["nbr_mask"].shape == (8, 3)
+
+
+def test_terminate_on_collision_removes_the_agent():
+    env = nav2d_v0.parallel_env(scenario="random_swap", n_agents=2, terminate_on_collision=True)
+    obs, infos = env.reset(seed=0)
+    pol = make_policy("nominal", env)
+    pol.reset(obs, infos)
+    terminated = False
+    while env.agents:
+        obs, _, term, _, _ = env.step(pol.act(obs))
+        terminated |= any(term.values())
+    assert terminated and env.unwrapped.steps < env.unwrapped.max_cycles
+
+
+def test_unknown_scenario_kwarg_lists_valid_ones():
+    with pytest.raises(ValueError, match="valid:.*n_agents"):
+        nav2d_v0.parallel_env(scenario="swap_circle", n_agnets=3)
+    with pytest.raises(ValueError, match="unknown scenario"):
+        scenarios.make("nope")
+    with pytest.raises(ValueError, match="3D"):
+        nav2d_v0.parallel_env(scenario="swap_cube")
+
+
+@pytest.mark.parametrize("kw,rule", [
+    (dict(social=1.0), r"\(0, 1\)"),
+    (dict(social=0.0), r"\(0, 1\)"),
+    (dict(t_c=0.0), "t_c must be > 0"),
+    (dict(t_c=-1.0), "t_c must be > 0"),
+    (dict(circle_radius=1.0), "start balls of agents .* overlap"),
+    (dict(body_radius=2.0), "body radius"),
+])
+def test_assumption_violations_raise_naming_the_rule(kw, rule):
+    with pytest.raises(ValueError, match=rule):
+        scenarios.make("swap_circle", **kw)
+
+
+def test_static_obstacle_on_a_target_raises():
+    with pytest.raises(ValueError, match="static obstacle .* overlaps the start ball"):
+        scenarios.make("narrow_passage", half_length=0.8, gap=0.2)
+
+
+def test_overlapping_targets_raise():
+    from stt_env.obstacles import ObstacleSet
+    from stt_env.task import validate_task
+
+    task = scenarios.make("random_swap", n_agents=3, rng=0)
+    task.target[1] = task.target[0] + 0.1
+    with pytest.raises(ValueError, match="target balls of agents 0 and 1 overlap"):
+        validate_task(task)
+    assert ObstacleSet.empty(2).m == 0
+
+
+@pytest.mark.parametrize("mod,name,order", [(nav2d_v0, "swap_circle", 2), (nav3d_v0, "random_swap", 1)])
+def test_either_order_in_either_world(mod, name, order):
+    env = mod.parallel_env(scenario=name, order=order, max_cycles=20)
+    obs, infos = env.reset(seed=0)
+    assert infos["agent_0"]["task"]["order"] == order
+    base = env.unwrapped
+    for _ in range(20):
+        env.step({a: np.ones(base.dim, np.float32) for a in env.agents})
+    if order == 1:  # velocity input: constant speed
+        assert np.allclose(base.x2, 1.0)
+    else:  # acceleration input: speed grows as a * t
+        assert np.allclose(base.x2, 1.0 * base.t)
