@@ -12,13 +12,14 @@ __all__ = ["nav2d_v0", "nav3d_v0", "scenarios"]
 
 
 def _register() -> None:
-    """Make ``pettingzoo.make("stt_env/nav2d_v0")`` work (PettingZoo >= 1.27 registry)."""
+    """Make ``pettingzoo.make("parallel", "stt_env/nav2d_v0")`` work (PettingZoo >= 1.27
+    registry; it stores ids as ``namespace/name-vN``)."""
     try:
         from pettingzoo import aec_registry, parallel_registry, register
     except ImportError:  # older PettingZoo without a registry
         return
     for name in ("nav2d_v0", "nav3d_v0"):
-        env_id = f"stt_env/{name}"
+        env_id = "stt_env/" + name.replace("_v", "-v")
         if env_id not in parallel_registry:
             register("parallel", env_id, entry_point=f"stt_env.{name}:parallel_env")
         if env_id not in aec_registry:

@@ -1,0 +1,182 @@
+"""Episode runner: trajectories, policy compute time, the TRAS monitor summary and,
+for policies with tubes, the tube certificate.
+
+The certificate checks at every step the claims of Theorem 1 (theorem_tube)
+(i) tube inside the target ball from t_c on, (ii) tube off every obstacle,
+(iii) tubes pairwise disjoint, (iv) radius > 0, and of Theorem 2
+(theorem_ras) the output inside its tube (eq. stt_con). It reads the true
+obstacle states from the env: it is evaluation tooling, not part of the policy.
+A policy exposes tubes as ``policy.tubes = (centres (n, d), radii (n,))``,
+describing the tube at the instant of the observation it just acted on.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class EpisodeResult:
+    scenario: str
+    policy: str
+    seed: int | None
+    dt: float
+    times: np.ndarray  # (T+1,)
+    positions: np.ndarray  # (T+1, n, d)
+    obstacle_positions: np.ndarray  # (T+1, m, d)
+    act_seconds: np.ndarray  # (T,) wall time of policy.act for all agents
+    summary: dict
+    snapshot0: dict  # static scene data for plotting (targets, radii, social, ...)
+    tube_centres: np.ndarray | None = None  # (T, n, d) tube at the observation instant
+    tube_radii: np.ndarray | None = None  # (T, n)
+    certificate: dict | None = None
+    policy_diagnostics: dict = field(default_factory=dict)
+
+    def table(self) -> str:
+        """A short human-readable report."""
+        s = self.summary
+        ms = 1e3 * self.act_seconds
+        rows = [
+            ("scenario / policy", f"{self.scenario} / {self.policy} (seed {self.seed})"),
+            ("steps, t_end", f"{s['steps']}, {s['t_end']:.2f} s"),
+            ("success (TRAS)", str(s["success"])),
+            ("collision-free", str(s["collision_free"])),
+            ("all reached by t_c", str(s["all_reached_by_tc"])),
+            ("min clearance agents / obstacles",
+             f"{s['min_clearance_agents']:.3f} / {s['min_clearance_obstacles']:.3f} m"),
+            ("policy time per step", f"{ms.mean():.3f} ± {ms.std():.3f} ms"),
+        ]
+        if self.certificate is not None:
+            c = self.certificate
+            rows.append(("tube certificate", "holds" if c["holds"] else f"FAILS: {c['failed']}"))
+            rows.append(("max |y-c|/r, min tube gap",
+                         f"{c['max_normalised_error']:.3f}, {c['min_tube_gap']:.3f} m"))
+        width = max(len(k) for k, _ in rows)
+        return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
+
+    def to_json(self) -> dict:
+        out = {"scenario": self.scenario, "policy": self.policy, "seed": self.seed, "dt": self.dt,
+               "summary": self.summary,
+               "act_ms_mean": float(1e3 * self.act_seconds.mean()) if self.act_seconds.size else None,
+               "act_ms_std": float(1e3 * self.act_seconds.std()) if self.act_seconds.size else None,
+               "certificate": self.certificate, "policy_diagnostics": self.policy_diagnostics}
+        return _jsonable(out)
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        v = float(x)
+        return v if np.isfinite(v) else str(v)
+    if isinstance(x, (np.integer, np.bool_)):
+        return x.item()
+    return x
+
+
+def tube_certificate(times, positions, obstacle_pos, obstacle_radius, body_radius, target,
+                     target_radius, t_c, centres, radii, tol: float = 1e-9) -> dict:
+    """Check Theorem 1 (i)-(iv) and Theorem 2 at every recorded step.
+
+    ``centres (T, n, d)`` and ``radii (T, n)`` are the tubes at ``times[:T]``
+    and are compared with ``positions[:T]`` (the outputs at the same instants).
+    """
+    T = centres.shape[0]
+    t, y = times[:T], positions[:T]
+    n = centres.shape[1]
+    # (i) tube inside the target ball from t_c on
+    after = t[:, None] >= t_c[None, :] - 1e-9
+    reach_margin = target_radius[None, :] - (np.linalg.norm(centres - target[None], axis=-1) + radii)
+    reach_margin = np.where(after, reach_margin, np.inf)
+    # (ii) tubes off obstacles
+    if obstacle_pos.shape[1]:
+        d_ob = np.linalg.norm(centres[:, :, None, :] - obstacle_pos[:T, None, :, :], axis=-1)
+        obs_gap = (d_ob - obstacle_radius[None, None, :] - radii[:, :, None]).min(axis=2)
+    else:
+        obs_gap = np.full((T, n), np.inf)
+    # (iii) tubes pairwise disjoint
+    if n > 1:
+        iu = np.triu_indices(n, 1)
+        d_cc = np.linalg.norm(centres[:, :, None, :] - centres[:, None, :, :], axis=-1)
+        tube_gap = (d_cc - radii[:, :, None] - radii[:, None, :])[:, iu[0], iu[1]].min(axis=1)
+    else:
+        tube_gap = np.full(T, np.inf)
+    # Theorem 2: output (and whole body, DESIGN §3.5) inside its tube
+    err = np.linalg.norm(y - centres, axis=-1)
+    norm_err = err / np.maximum(radii, 1e-300)
+    body_margin = radii - err - body_radius[None, :]
+    checks = {
+        "reach_stay": bool(reach_margin.min() >= -tol),
+        "avoid_obstacles": bool(obs_gap.min() > -tol),
+        "tubes_disjoint": bool(tube_gap.min() > -tol),
+        "radius_positive": bool(radii.min() > 0),
+        "output_in_tube": bool(norm_err.max() <= 1.0 + tol),
+        "body_in_tube": bool(body_margin.min() >= -tol),
+    }
+    return {
+        "holds": all(checks.values()),
+        "failed": [k for k, ok in checks.items() if not ok],
+        **checks,
+        "min_reach_margin": float(reach_margin.min()),
+        "min_tube_obstacle_gap": float(obs_gap.min()),
+        "min_tube_gap": float(tube_gap.min()),
+        "min_radius": float(radii.min()),
+        "max_normalised_error": float(norm_err.max()),
+        "min_body_margin": float(body_margin.min()),
+        "steps_output_outside": int((norm_err > 1.0 + tol).any(axis=1).sum()),
+    }
+
+
+def run_episode(env, policy, seed: int | None = 0, max_steps: int | None = None,
+                policy_name: str | None = None) -> EpisodeResult:
+    """Run one episode of ``policy`` in ``env`` (a ParallelEnv) and record it.
+
+    ``max_steps`` caps the episode (defaults to the env's ``max_cycles``)."""
+    base = env.unwrapped
+    obs, infos = env.reset(seed=seed)
+    policy.reset(obs, infos)
+    cap = base.max_cycles if max_steps is None else int(max_steps)
+    times, pos, opos, act_s = [base.t], [base.pos.copy()], [base.obstacle_pos.copy()], []
+    has_tubes = hasattr(policy, "tubes")
+    cents, rads = [], []
+    snapshot0 = base.snapshot()
+    for _ in range(cap):
+        if not env.agents:
+            break
+        t0 = time.perf_counter()
+        actions = policy.act(obs)
+        act_s.append(time.perf_counter() - t0)
+        if has_tubes and policy.tubes is not None:
+            c, r = policy.tubes
+            cents.append(np.array(c, float))
+            rads.append(np.array(r, float))
+            base.set_overlay(c, r)
+        obs, _, _, _, infos = env.step(actions)
+        times.append(base.t)
+        pos.append(base.pos.copy())
+        opos.append(base.obstacle_pos.copy())
+    result = EpisodeResult(
+        scenario=base.scenario_name, policy=policy_name or type(policy).__name__, seed=seed,
+        dt=base.dt, times=np.array(times), positions=np.array(pos), obstacle_positions=np.array(opos),
+        act_seconds=np.array(act_s), summary=base.monitor.summary(), snapshot0=snapshot0,
+    )
+    diag = getattr(policy, "diagnostics", None)
+    if callable(diag):
+        diag = diag()
+    if isinstance(diag, dict):
+        result.policy_diagnostics = diag
+    if cents:
+        task = base.task
+        result.tube_centres, result.tube_radii = np.array(cents), np.array(rads)
+        result.certificate = tube_certificate(
+            result.times, result.positions, result.obstacle_positions, task.obstacles.radius,
+            task.body_radius, task.target, task.target_radius, task.t_c,
+            result.tube_centres, result.tube_radii)
+    return result

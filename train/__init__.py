@@ -1,0 +1,1 @@
+"""Training scripts for the learned baselines (see the README's Training section)."""
