@@ -1,0 +1,261 @@
+"""Parameters of the STT policy: ``STTConfig``, the paper's presets, an auto rule.
+
+Every per-agent field accepts a scalar or an (n,) sequence; ``resolve(tasks)``
+returns a copy with every field broadcast to float arrays of shape (n,) (p, q,
+mu may also be (n, d): one funnel per coordinate, Stage z of eq. Control_ras).
+
+Paper values are used where the paper gives them (section "Case Studies");
+values the paper leaves open are marked "silent" and were chosen by us so
+that the closed loop works at the env step dt = 0.02 s.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+__all__ = ["STTConfig", "PRESETS", "swap_circle_tasks", "swap_cube_tasks"]
+
+_PER_AGENT = ("h1", "h2", "h3", "hhat2", "hhat3", "r_min", "r_max", "nu", "b",
+              "kappa1", "kappa2", "p", "q", "mu")
+
+
+@dataclasses.dataclass
+class STTConfig:
+    """STT parameters (scalars or per-agent arrays).
+
+    h1            goal gain, must exceed 1/t_c (eq. goal); None -> 1.5/t_c
+    h2, h3        obstacle normal / tangential gains (eq. cen_dynamic)
+    hhat2, hhat3  agent normal / tangential gains (eq. cen_dynamic)
+    r_min, r_max  tube radius bounds (Assumption 3, eq. m_obs, eq. rad_sol)
+    nu            smooth-min sharpness (eq. rad_sol); None -> 50 / r_max
+                  (DESIGN §3.7: a new neighbour lowers r by <= ln 2/nu = 1.4 % r_max)
+    b             SIF decay after t_c (eq. SIF), b in [0, 1]
+    kappa1        stage-1 gain (eq. Control_ras)
+    kappa2        stage-2 gain, order-2 agents (eq. Control_ras)
+    p, q, mu      stage-2 funnel gamma = (p - q) e^{-mu t} + q, p > q > 0
+    substeps      tube sub-steps per env step (DESIGN §3.3)
+    literal_sif   True: the paper's eq. SIF verbatim (shares need not sum to 1)
+    hold_after_arrival  arrived tubes stop avoiding agents (see TubeParams)
+    gap_fraction  max fraction of a safety gap closed per sub-step (DESIGN §3.3)
+    error_clip    delta: normalised errors clipped to 1 - delta (DESIGN §3.6)
+    """
+
+    h1: Any = None
+    h2: Any = 1.0
+    h3: Any = 1.0
+    hhat2: Any = 0.04
+    hhat3: Any = 0.04
+    r_min: Any = 0.6
+    r_max: Any = 0.9
+    nu: Any = None
+    b: Any = 0.5
+    kappa1: Any = 6.0
+    kappa2: Any = 1.0
+    p: Any = 4.0
+    q: Any = 1.0
+    mu: Any = 0.5
+    substeps: int = 4
+    literal_sif: bool = False
+    hold_after_arrival: bool = True
+    gap_fraction: float = 0.5
+    error_clip: float = 1e-3
+
+    # ------------------------------------------------------------------
+    def resolve(self, tasks: Sequence[Mapping[str, Any]]) -> "STTConfig":
+        """Copy with every per-agent field as a float array (n,) (or (n, d))."""
+        n = len(tasks)
+        t_c = np.array([float(task["t_c"]) for task in tasks])
+        values = {}
+        for name in _PER_AGENT:
+            value = getattr(self, name)
+            if name == "h1" and value is None:
+                value = 1.5 / t_c                         # auto rule: h1 t_c = 1.5 > 1
+            arr = np.asarray(value, dtype=float)
+            if arr.ndim == 1 and arr.shape[0] != n and arr.shape[0] > 1:
+                # a preset written for the paper's 8 agents: repeat the last value
+                arr = np.concatenate([arr, np.full(max(n - arr.shape[0], 0), arr[-1])])[:n]
+            if name in ("p", "q", "mu") and arr.ndim == 2:
+                values[name] = np.array(arr, dtype=float)
+                continue
+            values[name] = np.broadcast_to(arr, (n,)).astype(float).copy()
+        if self.nu is None:
+            values["nu"] = 50.0 / values["r_max"]          # DESIGN §3.7
+        return dataclasses.replace(self, **values)
+
+    def tube_params(self, tasks: Sequence[Mapping[str, Any]]):
+        """``TubeParams`` for these tasks (targets eta, t_c, s from the tasks)."""
+        from .tubes import TubeParams
+
+        cfg = self.resolve(tasks)
+        return TubeParams(
+            target=np.array([np.asarray(tk["target"], float) for tk in tasks]),
+            t_c=[float(tk["t_c"]) for tk in tasks],
+            social=[float(tk["social"]) for tk in tasks],
+            h1=cfg.h1, h2=cfg.h2, h3=cfg.h3, hhat2=cfg.hhat2, hhat3=cfg.hhat3,
+            r_min=cfg.r_min, r_max=cfg.r_max, nu=cfg.nu, b=cfg.b,
+            literal_sif=cfg.literal_sif, hold_after_arrival=cfg.hold_after_arrival,
+            gap_fraction=cfg.gap_fraction,
+        )
+
+    # ------------------------------------------------------------------
+    # presets (paper section "Case Studies", DESIGN §5)
+    @classmethod
+    def swap_circle(cls) -> "STTConfig":
+        """8 robots on a circle swap to antipodes (paper 2D simulation).
+
+        Paper: r in [0.6, 0.9], h1 = .22 .15 .13 .13 .12 .12 .12 .12,
+        hhat2 = hhat3 = 0.04 (t_c,k = 5 + (k-1) s and s = 0.1 for agents 1, 5,
+        else 0.99 come with the task).  Silent: h2 = h3 (no obstacles in the
+        scenario; 1.0 as in the hardware study), b, kappa1, substeps.
+        """
+        return cls(h1=[0.22, 0.15, 0.13, 0.13, 0.12, 0.12, 0.12, 0.12],
+                   h2=1.0, h3=1.0, hhat2=0.04, hhat3=0.04, r_min=0.6, r_max=0.9,
+                   b=0.5, kappa1=8.0)
+
+    @classmethod
+    def swap_cube(cls) -> "STTConfig":
+        """8 UAVs on the corners of an 8 m cube swap diagonally (paper 3D study).
+
+        Paper: r in [0.6, 0.9], h1 = 0.07 (agent 1), 0.06 (others),
+        hhat2 = hhat3 = 0.002, second-order dynamics.  Silent: h2 = h3,
+        b, kappa1, kappa2 and the velocity funnel p, q, mu.
+        """
+        return cls(h1=[0.07] + [0.06] * 7, h2=1.0, h3=1.0, hhat2=0.002, hhat3=0.002,
+                   r_min=0.6, r_max=0.9, b=0.5, kappa1=4.0, kappa2=0.5,
+                   p=3.0, q=1.0, mu=0.5)
+
+    @classmethod
+    def arena(cls) -> "STTConfig":
+        """Hardware replica: 2 robots, 4 moving obstacles, t_c = 120 s.
+
+        Paper: r in [0.21, 0.27], h1 = 0.05, hhat2 = hhat3 = 8, h2 = h3 = 1.
+        Silent: b, kappa1.
+        """
+        return cls(h1=0.05, h2=1.0, h3=1.0, hhat2=8.0, hhat3=8.0, r_min=0.21, r_max=0.27,
+                   b=0.5, kappa1=4.0)
+
+    @classmethod
+    def for_tasks(cls, tasks: Sequence[Mapping[str, Any]]) -> "STTConfig":
+        """The paper preset named by the tasks' "scenario", else ``auto``."""
+        scenario = str(tasks[0].get("scenario", "")) if tasks else ""
+        preset = PRESETS.get(scenario)
+        return preset() if preset is not None else cls.auto(tasks)
+
+    @classmethod
+    def auto(cls, tasks: Sequence[Mapping[str, Any]]) -> "STTConfig":
+        """A documented rule that yields admissible parameters for any task.
+
+        * r_max,k = min(d_S,k, d_T,k, half the smallest start separation of k,
+          half the smallest target separation of k)  -> Assumption 3 holds.
+        * nu = 50 / r_max (DESIGN §3.7).
+        * margin_k = ln(1 + N)/nu_k with N = plausible simultaneous neighbours
+          (6 agents in 2D, 12 in 3D, + 2 obstacles): eq. rad_sol can sit that
+          far below r_min (proof of Theorem part (iv)).
+          r_min = rho + margin + (r_max - rho - margin)/2, i.e. halfway
+          between the smallest radius that still holds the body and r_max.
+        * h1 = 1.5 / t_c (> 1/t_c, eq. goal); the tube then starts at the
+          speed v_goal = 1.5 ||s - eta|| / t_c and slows down.
+        * h2 = h3: the obstacle term alone moves the centre at 2 v_goal when
+          its margin is g* = (r_max - r_min)/4; hhat2 = hhat3 likewise for a
+          pair at margin 2 g* with phi = 1/2.  (Gains scale with the task:
+          speeds with ||s - eta||/t_c, lengths with r_max.)
+        * kappa1: at e = 1/2 stage 1 commands 1.5 v_goal inside r_min - rho.
+        * order 2: q = max(v_goal, r_max/s), p = 3 q, mu = 0.5/s,
+          kappa2 = 0.1 a_max q (a_max = smallest action bound).
+        """
+        n = len(tasks)
+        starts = np.array([np.asarray(tk["start"], float) for tk in tasks])
+        targets = np.array([np.asarray(tk["target"], float) for tk in tasks])
+        dim = starts.shape[1]
+        d_s = np.array([float(tk.get("start_radius", np.inf)) for tk in tasks])
+        d_t = np.array([float(tk.get("target_radius", np.inf)) for tk in tasks])
+        rho = np.array([float(tk.get("body_radius", 0.0)) for tk in tasks])
+        t_c = np.array([float(tk["t_c"]) for tk in tasks])
+        half_sep = np.full(n, np.inf)
+        if n > 1:
+            for points in (starts, targets):
+                dist = np.linalg.norm(points[:, None] - points[None], axis=-1)
+                np.fill_diagonal(dist, np.inf)
+                half_sep = np.minimum(half_sep, 0.5 * dist.min(axis=1))
+        r_max = np.minimum.reduce([d_s, d_t, half_sep])
+        if not np.all(np.isfinite(r_max)):
+            raise ValueError("auto rule needs start_radius/target_radius for a single agent")
+        nu = 50.0 / r_max
+        neighbours = min(n - 1, 6 if dim == 2 else 12) + 2
+        margin = math.log(1 + neighbours) / nu
+        room = r_max - rho - margin
+        if np.any(room <= 0.0):
+            raise ValueError("auto rule: r_max must exceed body radius + ln(1+N)/nu "
+                             "(Assumption 3 with r_min > body radius)")
+        r_min = rho + margin + 0.5 * room
+        h1 = 1.5 / t_c
+        v_goal = np.maximum(h1 * np.linalg.norm(starts - targets, axis=1), 1e-3 * r_max)
+        g = 0.25 * (r_max - r_min)
+        alpha = 1.0 / (r_min + g) - 1.0 / r_max
+        h2 = 2.0 * v_goal * g**3 / (alpha * (r_min + g))
+        pair_distance = 2.0 * r_min + 2.0 * g
+        beta = 1.0 / pair_distance - 1.0 / (2.0 * r_max)
+        hhat2 = 2.0 * v_goal * (2.0 * g) ** 3 / (0.5 * beta * pair_distance)
+        kappa1 = np.maximum(1.5 * v_goal / (0.5 * math.log(3.0) * (r_min - rho)), 1.0)
+        a_max = np.array([
+            float(np.min(np.abs(np.concatenate([np.asarray(tk.get("action_low", [np.inf]), float),
+                                                np.asarray(tk.get("action_high", [np.inf]), float)]))))
+            for tk in tasks])
+        q = np.maximum(v_goal, r_max)
+        kappa2 = np.where(np.isfinite(a_max), 0.1 * a_max * q, 1.0)
+        return cls(h1=h1, h2=h2, h3=h2, hhat2=hhat2, hhat3=hhat2, r_min=r_min, r_max=r_max,
+                   nu=nu, b=0.5, kappa1=kappa1, kappa2=kappa2, p=3.0 * q, q=q, mu=0.5)
+
+
+PRESETS = {
+    "swap_circle": STTConfig.swap_circle,
+    "swap_cube": STTConfig.swap_cube,
+    "arena": STTConfig.arena,
+}
+
+
+# --------------------------------------------------------------------------
+# the paper's tasks without an env (tests, benchmarks)
+# --------------------------------------------------------------------------
+def _task(index, start, target, t_c, social, *, scenario, order, d_s, d_t, body_radius,
+          action_bound, dt, sensing_range):
+    dim = len(start)
+    return {
+        "index": index, "start": np.asarray(start, float), "start_radius": d_s,
+        "target": np.asarray(target, float), "target_radius": d_t, "t_c": float(t_c),
+        "social": float(social), "body_radius": body_radius, "order": order,
+        "action_low": -np.full(dim, action_bound), "action_high": np.full(dim, action_bound),
+        "dt": dt, "dim": dim, "scenario": scenario, "sensing_range": sensing_range,
+    }
+
+
+def swap_circle_tasks(n=8, radius=8.0, target_radius=1.2, body_radius=0.2,
+                      action_bound=6.0, dt=0.02):
+    """Paper 2D study: agent k at angle 2 pi k/n swaps to the antipode,
+    t_c,k = 5 + (k-1) s, s = 0.1 for agents 1 and 5, else 0.99."""
+    tasks = []
+    for k in range(n):
+        angle = 2.0 * math.pi * k / n
+        start = radius * np.array([math.cos(angle), math.sin(angle)])
+        social = 0.1 if k in (0, 4) else 0.99
+        tasks.append(_task(k, start, -start, 5.0 + k, social, scenario="swap_circle", order=1,
+                           d_s=target_radius, d_t=target_radius, body_radius=body_radius,
+                           action_bound=action_bound, dt=dt, sensing_range=4.0))
+    return tasks
+
+
+def swap_cube_tasks(side=8.0, target_radius=1.2, body_radius=0.2, action_bound=4.0, dt=0.02):
+    """Paper 3D study: 8 UAVs at the cube corners swap diagonally (order 2),
+    t_c = 20 s for agent 1, 25 s others, s = 0.1 for agents 1 and 5."""
+    corners = [np.array([x, y, z], float) * side for x in (0, 1) for y in (0, 1) for z in (0, 1)]
+    tasks = []
+    for k, corner in enumerate(corners):
+        social = 0.1 if k in (0, 4) else 0.99
+        tasks.append(_task(k, corner, side - corner, 20.0 if k == 0 else 25.0, social,
+                           scenario="swap_cube", order=2, d_s=target_radius, d_t=target_radius,
+                           body_radius=body_radius, action_bound=action_bound, dt=dt,
+                           sensing_range=4.0))
+    return tasks

@@ -1,0 +1,277 @@
+"""The analytic real-time STT policy (tube synthesis + closed-form control).
+
+Works from observations and ``infos[agent]["task"]`` alone: never from env
+internals, never from the true dynamics f, g, w.  The policy object holds the
+tubes of all agents (tube centres are what the agents exchange, paper
+section "Preliminaries of STT Design"); obstacles enter only through each
+agent's own observation (absolute position = pos + obs_rel_pos).
+
+Per env step (``act``), with observations at time t:
+ 1. obstacles of every agent from its observation;
+ 2. radii r(t) of all tubes from the current centres (eq. rad_sol);
+ 3. control of every agent (eq. Control_ras) from y(t), x2(t) and Gamma(t);
+ 4. all centres advanced to t + dt (eq. cen_dynamic, DESIGN §3.2-3.3).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import warnings
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from .config import STTConfig
+from .control import ControlResult, stage1_reference, stt_control
+from .tubes import Obstacles, TubeParams, TubeSystem, geometry, tube_radii
+
+__all__ = ["STTPolicy", "STTDiagnostics", "check_assumptions"]
+
+
+@dataclasses.dataclass
+class STTDiagnostics:
+    """Latest step values plus episode counters (counts are numbers of steps)."""
+
+    step: int = 0
+    max_error_ratio: float = 0.0      # max_k ||y_k - c_k|| / r_k  (this step)
+    min_tube_gap: float = math.inf    # min_{k<l} ||c_k - c_l|| - r_k - r_l
+    min_obstacle_gap: float = math.inf  # min ||c_k - o_j|| - r_o,j - r_k (sensed obstacles)
+    min_radius: float = math.inf
+    saturated_steps: int = 0          # steps where some action hit its bounds
+    left_tube_steps: int = 0          # steps where some body was not inside its tube
+    barrier_violations: int = 0       # crossed barrier margins (DESIGN §3.3), summed
+    capped_steps: int = 0             # steps where a tube displacement was limited
+    worst_error_ratio: float = 0.0    # episode extremes of the values above
+    worst_tube_gap: float = math.inf
+    worst_obstacle_gap: float = math.inf
+    worst_radius: float = math.inf
+    left_tube: np.ndarray | None = None   # (n,) this step
+    saturated: np.ndarray | None = None   # (n,) this step
+
+    def summary(self) -> dict:
+        return {k: v for k, v in dataclasses.asdict(self).items()
+                if not isinstance(v, np.ndarray) and v is not None}
+
+
+def _pairwise_min_separation(points):
+    dist = np.linalg.norm(points[:, None] - points[None], axis=-1)
+    np.fill_diagonal(dist, np.inf)
+    return dist
+
+
+def check_assumptions(tasks: Sequence[Mapping[str, Any]], cfg: STTConfig,
+                      initial_outputs=None, initial_radii=None):
+    """Raise ValueError naming the violated rule (paper Assumption 3 etc.)."""
+    tol = 1e-9
+    starts = np.array([np.asarray(tk["start"], float) for tk in tasks])
+    targets = np.array([np.asarray(tk["target"], float) for tk in tasks])
+    t_c = np.array([float(tk["t_c"]) for tk in tasks])
+    social = np.array([float(tk["social"]) for tk in tasks])
+    rho = np.array([float(tk.get("body_radius", 0.0)) for tk in tasks])
+    r_max, r_min = cfg.r_max, cfg.r_min
+    pair_r_max = r_max[:, None] + r_max[None, :]
+    for label, points in (("starts", starts), ("targets", targets)):
+        too_close = _pairwise_min_separation(points) < pair_r_max - tol
+        if too_close.any():
+            k, l = np.argwhere(too_close)[0]
+            raise ValueError(f"Assumption 3: {label} of agents {k} and {l} are closer than "
+                             f"r_max,k + r_max,l = {pair_r_max[k, l]:.4g}")
+    for key, label in (("start_radius", "d_S"), ("target_radius", "d_T")):
+        bound = np.array([float(tk.get(key, np.inf)) for tk in tasks])
+        bad = r_max > bound + tol
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise ValueError(f"Assumption 3: r_max = {r_max[k]:.4g} exceeds {label} = "
+                             f"{bound[k]:.4g} for agent {k} (need r_max <= min(d_S, d_T))")
+    if np.any(r_min <= rho):
+        k = int(np.argmax(r_min <= rho))
+        raise ValueError(f"Assumption 3 / DESIGN §3.5: r_min = {r_min[k]:.4g} must exceed the "
+                         f"body radius {rho[k]:.4g} (agent {k})")
+    if np.any(r_min >= r_max):
+        raise ValueError("tuning rule: need r_min < r_max (eq. rad_agent divides by their gap)")
+    if np.any((social <= 0.0) | (social >= 1.0)):
+        raise ValueError("eq. SIF: social awareness index must lie in (0, 1)")
+    if np.any(cfg.h1 <= 0.0):
+        raise ValueError("eq. goal: h1 must be positive")
+    if np.any(cfg.h1 * t_c <= 1.0):
+        # The exact goal flow still lands on eta at t_c for any h1 > 0, but the
+        # centre speed ~ (t_c - t)^(h1 t_c - 1) is unbounded (Lemma lemma_c needs
+        # h1 > 1/t_c).  The paper's own 2D preset has h1 t_c = 0.9 for agents 2, 3.
+        k = int(np.argmax(cfg.h1 * t_c <= 1.0))
+        warnings.warn(f"eq. goal: h1 > 1/t_c violated (h1 = {cfg.h1[k]:.4g}, t_c = "
+                      f"{t_c[k]:.4g}, agent {k}); the tube speeds up sharply just before t_c")
+    if initial_outputs is not None and initial_radii is not None:
+        offset = np.linalg.norm(np.asarray(initial_outputs, float) - starts, axis=1)
+        outside = offset > initial_radii
+        if outside.any():
+            k = int(np.argmax(outside))
+            raise ValueError(f"Assumption 3 / Theorem (Control_ras): initial output of agent {k} "
+                             f"is outside Gamma(0) (||y - s|| = {offset[k]:.4g} > r(0) = "
+                             f"{initial_radii[k]:.4g})")
+        if np.any(offset + rho >= initial_radii):
+            warnings.warn("DESIGN §3.5: some body is not fully inside its initial tube; the "
+                          "controller will report it as out of the tube until it recovers")
+
+
+class STTPolicy:
+    """Analytic STT policy: ``reset(obs, infos)``, ``act(obs) -> {agent: action}``.
+
+    ``STTPolicy(env)`` reads ``env.unwrapped.obs_layout`` and
+    ``env.possible_agents``; alternatively pass ``obs_layout=`` and
+    ``agents=``.  ``config=None`` picks the paper preset named by the tasks'
+    "scenario" (swap_circle, swap_cube, arena) and the auto rule otherwise.
+    """
+
+    name = "stt"
+
+    def __init__(self, env_or_spaces=None, config: STTConfig | None = None, *,
+                 obs_layout=None, agents: Sequence[str] | None = None):
+        if env_or_spaces is not None:
+            unwrapped = getattr(env_or_spaces, "unwrapped", env_or_spaces)
+            obs_layout = obs_layout if obs_layout is not None else getattr(unwrapped, "obs_layout")
+            if agents is None:
+                agents = getattr(env_or_spaces, "possible_agents", None) or unwrapped.possible_agents
+        if obs_layout is None or agents is None:
+            raise ValueError("STTPolicy needs an env or obs_layout= and agents=")
+        self.layout = obs_layout
+        self.agents = list(agents)
+        self.user_config = config
+        self.config: STTConfig | None = None
+        self.params: TubeParams | None = None
+        self.system: TubeSystem | None = None
+        self.diagnostics = STTDiagnostics()
+        self.last_control: ControlResult | None = None
+        self._centres_now = None
+        self._radii_now = None
+
+    # ------------------------------------------------------------------
+    @property
+    def tubes(self):
+        """(centres (n, d), radii (n,)) of the tubes at the last observed time."""
+        return self._centres_now, self._radii_now
+
+    def _unpack(self, obs: Mapping[str, np.ndarray], present: Sequence[int]):
+        batch = np.stack([np.asarray(obs[self.agents[k]], dtype=np.float64) for k in present])
+        try:
+            views = self.layout.unpack(batch)
+        except Exception:  # a layout that only unpacks single vectors
+            single = [self.layout.unpack(row) for row in batch]
+            views = {key: np.stack([s[key] for s in single]) for key in single[0]}
+        return {key: np.asarray(value, dtype=np.float64) for key, value in views.items()}
+
+    def _observed(self, obs):
+        """Outputs, x2 and per-agent obstacles of all agents present in obs."""
+        present = [k for k, a in enumerate(self.agents) if a in obs]
+        n, dim = self.params.n, self.params.dim
+        views = self._unpack(obs, present)
+        y = self.system.centres.copy()
+        x2 = np.zeros((n, dim))
+        y[present] = views["pos"]
+        x2[present] = views["vel"]
+        slots = views["obs_radius"].shape[-1] if "obs_radius" in views else 0
+        positions = np.zeros((n, slots, dim))
+        radii = np.zeros((n, slots))
+        mask = np.zeros((n, slots), dtype=bool)
+        if slots:
+            positions[present] = views["pos"][:, None, :] + views["obs_rel_pos"]
+            radii[present] = views["obs_radius"]
+            mask[present] = views["obs_mask"] > 0.5
+        return present, views, y, x2, Obstacles(positions, radii, mask)
+
+    # ------------------------------------------------------------------
+    def reset(self, obs, infos):
+        tasks = [infos[a]["task"] for a in self.agents]
+        config = self.user_config if self.user_config is not None else STTConfig.for_tasks(tasks)
+        self.config = cfg = config.resolve(tasks)
+        self.tasks = tasks
+        self.params = cfg.tube_params(tasks)
+        n, dim = self.params.n, self.params.dim
+        self.dt = float(tasks[0].get("dt", 0.02))
+        self.order = np.array([int(tk.get("order", 1)) for tk in tasks])
+        self.body_radius = np.array([float(tk.get("body_radius", 0.0)) for tk in tasks])
+        self.action_low = np.array([np.broadcast_to(np.asarray(tk.get("action_low", -np.inf), float), (dim,)) for tk in tasks])
+        self.action_high = np.array([np.broadcast_to(np.asarray(tk.get("action_high", np.inf), float), (dim,)) for tk in tasks])
+        starts = np.array([np.asarray(tk["start"], float) for tk in tasks])
+
+        # time: t = t_c - time_to_go, on the env's dt grid
+        self.system = TubeSystem(self.params, starts, 0.0, cfg.substeps)
+        present, views, y, x2, obstacles = self._observed(obs)
+        t0 = 0.0
+        if "time_to_go" in views and present:
+            t0 = float(self.params.t_c[present[0]] - views["time_to_go"][0].reshape(-1)[0])
+            t0 = round(t0 / self.dt) * self.dt
+        self.system = TubeSystem(self.params, starts, t0, cfg.substeps)
+        self.t_start = t0
+
+        radii = self.system.radii(obstacles)
+        check_assumptions(tasks, cfg, initial_outputs=y[present] if len(present) == n else None,
+                          initial_radii=radii if len(present) == n else None)
+        sensing = np.array([float(tk.get("sensing_range", np.inf)) for tk in tasks])
+        if np.any(sensing < 2.0 * cfg.r_max):
+            warnings.warn("sensing_range < 2 r_max: a tube may reach an obstacle its agent "
+                          "cannot sense (||y - c|| <= r_max)")
+        if obstacles.slots:
+            gap = obstacles.radii + cfg.r_min[:, None] - np.linalg.norm(
+                starts[:, None] - obstacles.positions, axis=-1)
+            if np.any(obstacles.mask & (gap >= 0.0)):
+                warnings.warn("eq. m_obs: a start lies within r_o + r_min of a sensed obstacle")
+
+        # stage-2 funnel must contain the initial error: |x2(0) - r2(0)| <= p
+        r2, _, _ = stage1_reference(y, starts, radii, self.body_radius, cfg.kappa1, self.dt,
+                                    cfg.error_clip)
+        p = cfg.p[:, None] * np.ones(dim) if cfg.p.ndim == 1 else cfg.p
+        q = cfg.q[:, None] * np.ones(dim) if cfg.q.ndim == 1 else cfg.q
+        p = np.maximum(p, 1.25 * np.abs(x2 - r2) + 1e-9)
+        self.funnel_p = np.maximum(p, 1.01 * q)
+        self.funnel_q = q
+        self.diagnostics = STTDiagnostics()
+        self._centres_now = self.system.centres.copy()
+        self._radii_now = radii
+        return self
+
+    # ------------------------------------------------------------------
+    def act(self, obs) -> dict:
+        if self.system is None:
+            raise RuntimeError("call reset(obs, infos) before act(obs)")
+        cfg = self.config
+        present, _, y, x2, obstacles = self._observed(obs)
+        system = self.system
+        centres = system.centres.copy()
+        geom = geometry(centres, obstacles)
+        radii = tube_radii(geom, self.params, system.shares())          # eq. rad_sol
+        control = stt_control(self.order, y, x2, centres, radii, self.body_radius,
+                              system.t - self.t_start, self.dt, self.action_low,
+                              self.action_high, cfg.kappa1, cfg.kappa2, self.funnel_p,
+                              self.funnel_q, cfg.mu, cfg.error_clip)
+        report = system.step(self.dt, obstacles)                          # eq. cen_dynamic
+        self._record(present, geom, radii, control, report)
+        self._centres_now, self._radii_now = centres, radii
+        self.last_control = control
+        return {self.agents[k]: control.action[k].astype(np.float32) for k in present}
+
+    def _record(self, present, geom, radii, control, report):
+        d = self.diagnostics
+        n = self.params.n
+        present_mask = np.zeros(n, dtype=bool)
+        present_mask[present] = True
+        tube_gap = geom.agent_dist - radii[:, None] - radii[None, :]
+        np.fill_diagonal(tube_gap, np.inf)
+        obstacle_gap = np.where(geom.obs_mask, geom.obs_dist - geom.obs_radius - radii[:, None],
+                                np.inf)
+        left = control.left_tube & present_mask
+        saturated = control.saturated & present_mask
+        d.step += 1
+        d.max_error_ratio = float(control.error_ratio[present_mask].max(initial=0.0))
+        d.min_tube_gap = float(tube_gap.min(initial=np.inf))
+        d.min_obstacle_gap = float(obstacle_gap.min(initial=np.inf))
+        d.min_radius = float(radii.min())
+        d.saturated_steps += int(saturated.any())
+        d.left_tube_steps += int(left.any())
+        d.barrier_violations += int(report.violations)
+        d.capped_steps += int(report.capped.any())
+        d.worst_error_ratio = max(d.worst_error_ratio, d.max_error_ratio)
+        d.worst_tube_gap = min(d.worst_tube_gap, d.min_tube_gap)
+        d.worst_obstacle_gap = min(d.worst_obstacle_gap, d.min_obstacle_gap)
+        d.worst_radius = min(d.worst_radius, d.min_radius)
+        d.left_tube = left
+        d.saturated = saturated

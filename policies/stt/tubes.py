@@ -1,0 +1,538 @@
+"""Spatiotemporal tube (STT) synthesis, vectorised over all agents.
+
+Implements the paper's section "Designing Spatiotemporal Tubes": tube
+``Gamma_k(t) = B(c_k(t), r_k(t))`` with centre dynamics (eq. cen_dynamic,
+goal, m_obs, switch_agent, m_agent), the closed-form radius (eq. rad_sol with
+eq. rho / rad_agent), neighbourhoods (eq. neighborhood) and the social
+interaction function (eq. SIF).  Where the paper is silent the decisions of
+DESIGN §3 are implemented and marked ``# DESIGN §3.x``.
+
+Shapes: ``n`` agents, ``d`` in {2, 3}, ``M`` obstacle slots per agent.  Every
+agent senses its own obstacles, so obstacles come as per-agent padded arrays
+``(n, M, d)`` with radii ``(n, M)`` and a boolean mask ``(n, M)``.  Pairwise
+agent terms are ``(n, n)`` arrays computed once per (sub-)step; there are no
+per-agent Python loops here (see ``tubes_reference.py`` for the slow oracle).
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import numpy as np
+
+__all__ = [
+    "Obstacles",
+    "TubeParams",
+    "Geometry",
+    "StepReport",
+    "TubeSystem",
+    "sif_log_weights",
+    "sif_weights",
+    "pairwise_shares",
+    "geometry",
+    "neighbourhoods",
+    "tube_radii",
+    "tangential",
+    "goal_step_exact",
+    "repulsion_velocity",
+    "centre_velocity",
+    "centre_shares",
+    "limit_displacement",
+    "step_tubes",
+    "safety_gaps",
+]
+
+# A centre exactly on top of another point has no direction; use e_x (any
+# fixed unit vector keeps the push well defined and deterministic).
+_DEFAULT_DIRECTION_AXIS = 0
+
+
+# --------------------------------------------------------------------------
+# containers
+# --------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class Obstacles:
+    """Per-agent sensed obstacles: balls ``B(o_j, r_o,j)`` (paper Assumption 2).
+
+    positions (n, M, d), radii (n, M), mask (n, M) bool (True = slot used).
+    """
+
+    positions: np.ndarray
+    radii: np.ndarray
+    mask: np.ndarray
+
+    @classmethod
+    def empty(cls, n: int, dim: int) -> "Obstacles":
+        return cls(np.zeros((n, 0, dim)), np.zeros((n, 0)), np.zeros((n, 0), dtype=bool))
+
+    @classmethod
+    def shared(cls, positions, radii, n: int) -> "Obstacles":
+        """The same obstacle list (m, d), (m,) seen by all ``n`` agents."""
+        positions = np.asarray(positions, dtype=float)
+        radii = np.asarray(radii, dtype=float).reshape(-1)
+        m, dim = positions.shape
+        return cls(
+            np.broadcast_to(positions, (n, m, dim)).copy(),
+            np.broadcast_to(radii, (n, m)).copy(),
+            np.ones((n, m), dtype=bool),
+        )
+
+    @property
+    def slots(self) -> int:
+        return self.radii.shape[1]
+
+
+@dataclasses.dataclass(frozen=True)
+class TubeParams:
+    """Per-agent tube parameters, every array shaped (n,) (targets (n, d)).
+
+    ``target`` is eta (eq. goal), ``h1`` > 1/t_c (eq. goal), ``h2, h3``
+    obstacle gains (eq. cen_dynamic), ``hhat2, hhat3`` agent gains (the
+    paper's hat h^(k,l); agent k uses its own), ``nu`` smooth-min sharpness
+    (eq. rad_sol), ``b`` SIF decay (eq. SIF).
+
+    ``hold_after_arrival``: after t_c,k agent k's own agent-avoidance term in
+    eq. cen_dynamic is switched off (phi_kl -> 0 at once, the limit b -> 0
+    that the paper's proof of Theorem parts (i) and (iii, Case 2) uses), so an
+    arrived tube stays on eta; the radius keeps the continuously decaying
+    shares (radii stay continuous, Lemma lemma_c) and the travelling
+    neighbour, whose share phi_lk >= s_l/(s_k + s_l) > 0, keeps avoiding.
+
+    Discrete-time safety knobs (DESIGN §3.3):
+    ``gap_fraction`` theta: one sub-step may close at most theta of a safety
+    gap (agents: theta/2 each, so a pair closes at most theta);
+    ``gap_floor`` positive floor used in the 1/gap^3 barriers so a crossed
+    margin still pushes outward; ``max_step`` absolute displacement cap per
+    sub-step (keeps a stiff barrier from teleporting the tube).
+    """
+
+    target: np.ndarray
+    t_c: np.ndarray
+    social: np.ndarray
+    h1: np.ndarray
+    h2: np.ndarray
+    h3: np.ndarray
+    hhat2: np.ndarray
+    hhat3: np.ndarray
+    r_min: np.ndarray
+    r_max: np.ndarray
+    nu: np.ndarray
+    b: np.ndarray
+    literal_sif: bool = False
+    hold_after_arrival: bool = True
+    gap_fraction: float = 0.5
+    gap_floor: np.ndarray | None = None
+    max_step: np.ndarray | None = None
+
+    def __post_init__(self):
+        target = np.asarray(self.target, dtype=float)
+        n = target.shape[0]
+        object.__setattr__(self, "target", target)
+        for name in ("t_c", "social", "h1", "h2", "h3", "hhat2", "hhat3",
+                     "r_min", "r_max", "nu", "b"):
+            value = np.broadcast_to(np.asarray(getattr(self, name), dtype=float), (n,)).copy()
+            object.__setattr__(self, name, value)
+        floor = 1e-3 * self.r_min if self.gap_floor is None else self.gap_floor
+        object.__setattr__(self, "gap_floor", np.broadcast_to(np.asarray(floor, float), (n,)).copy())
+        cap = 0.5 * self.r_min if self.max_step is None else self.max_step
+        object.__setattr__(self, "max_step", np.broadcast_to(np.asarray(cap, float), (n,)).copy())
+        if not 0.0 < self.gap_fraction < 1.0:
+            raise ValueError("gap_fraction must lie in (0, 1) (DESIGN §3.3)")
+
+    @property
+    def n(self) -> int:
+        return self.target.shape[0]
+
+    @property
+    def dim(self) -> int:
+        return self.target.shape[1]
+
+
+class Geometry(NamedTuple):
+    """Pairwise geometry of one instant, computed once for all agents."""
+
+    agent_diff: np.ndarray  # (n, n, d)  c_k - c_l
+    agent_dist: np.ndarray  # (n, n)     ||c_k - c_l||
+    agent_unit: np.ndarray  # (n, n, d)  unit vector from c_l to c_k
+    obs_diff: np.ndarray    # (n, M, d)  c_k - o_j
+    obs_dist: np.ndarray    # (n, M)     ||c_k - o_j||
+    obs_unit: np.ndarray    # (n, M, d)
+    obs_radius: np.ndarray  # (n, M)
+    obs_mask: np.ndarray    # (n, M)
+
+
+class StepReport(NamedTuple):
+    """What happened during one ``step_tubes`` call (all sub-steps)."""
+
+    capped: np.ndarray         # (n,) bool: displacement limited (DESIGN §3.3)
+    violations: int            # pair-sub-steps that started with a safety gap <= 0
+    min_obstacle_gap: float    # min over sub-steps of ||c-o|| - (r_o + r_min)
+    min_agent_gap: float       # min over sub-steps of ||c_k-c_l|| - r_min,kl
+
+
+# --------------------------------------------------------------------------
+# social interaction function (eq. SIF, DESIGN §3.1)
+# --------------------------------------------------------------------------
+def _log_decay(t_c, t, b):
+    """ln of the SIF decay exp(-(t - t_c)^2 / b^2) for t >= t_c, 0 before (eq. SIF).
+
+    b = 0 (allowed by the paper, b in [0, 1]) is a step: -inf after t_c.
+    """
+    t_c = np.asarray(t_c, dtype=float)
+    b = np.asarray(b, dtype=float)
+    late = np.maximum(t - t_c, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        log_decay = -(late / b) ** 2
+    log_decay = np.where(late == 0.0, 0.0, log_decay)
+    return np.where((b == 0.0) & (late > 0.0), -np.inf, log_decay)
+
+
+def sif_log_weights(social, t_c, t, b):
+    """ln w_k(t) = ln s_k + ln decay_k(t)  (DESIGN §3.1, eq. SIF).
+
+    Working in logs keeps the weights exact long after exp(-(t-t_c)^2/b^2)
+    would underflow (which would make the shares jump when it does).
+    """
+    return np.log(np.asarray(social, dtype=float)) + _log_decay(t_c, t, b)
+
+
+def sif_weights(social, t_c, t, b):
+    """w_k(t) = s_k * decay_k(t)  (DESIGN §3.1, eq. SIF)."""
+    return np.exp(sif_log_weights(social, t_c, t, b))
+
+
+def pairwise_shares(social, t_c, t, b, literal: bool = False):
+    """Pairwise responsibility shares phi_kl, shape (n, n), zero diagonal.
+
+    Default (DESIGN §3.1): phi_kl = w_k / (w_k + w_l) with w = s * decay, so
+    phi_kl + phi_lk = 1 for every pair at every time -- the property the
+    disjointness proof needs (d'_kl + d'_lk = ||c_k - c_l||, eq. rad_agent).
+    Before either agent's t_c it equals the paper's s_k / (s_k + s_l).
+    Computed as 1/2 (1 + tanh((ln w_k - ln w_l)/2)): no 0/0, no underflow;
+    if both weights are exactly zero (b = 0 after both t_c) split by s.
+
+    ``literal=True``: the paper's eq. SIF verbatim,
+    phi_kl = s_k / (s_k + s_l) * decay_k(t) (shares need not sum to one).
+    """
+    social = np.asarray(social, dtype=float)
+    n = social.shape[0]
+    by_social = social[:, None] / (social[:, None] + social[None, :])
+    if literal:
+        phi = by_social * np.exp(_log_decay(t_c, t, b))[:, None]
+    else:
+        log_w = sif_log_weights(social, t_c, t, b)
+        with np.errstate(invalid="ignore"):
+            diff = log_w[:, None] - log_w[None, :]
+        phi = 0.5 * (1.0 + np.tanh(0.5 * diff))
+        phi = np.where(np.isnan(diff), by_social, phi)  # both decayed to 0
+    phi[np.arange(n), np.arange(n)] = 0.0
+    return phi
+
+
+# --------------------------------------------------------------------------
+# geometry and neighbourhoods (eq. neighborhood)
+# --------------------------------------------------------------------------
+def _safe_unit(diff, dist):
+    """diff / dist, with a fixed axis where dist == 0."""
+    fallback = np.zeros(diff.shape[-1])
+    fallback[_DEFAULT_DIRECTION_AXIS] = 1.0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        unit = diff / dist[..., None]
+    return np.where((dist > 0.0)[..., None], unit, fallback)
+
+
+def geometry(centres, obstacles: Obstacles) -> Geometry:
+    centres = np.asarray(centres, dtype=float)
+    agent_diff = centres[:, None, :] - centres[None, :, :]
+    agent_dist = np.sqrt(np.einsum("kld,kld->kl", agent_diff, agent_diff))
+    obs_diff = centres[:, None, :] - obstacles.positions
+    obs_dist = np.sqrt(np.einsum("kmd,kmd->km", obs_diff, obs_diff))
+    return Geometry(
+        agent_diff, agent_dist, _safe_unit(agent_diff, agent_dist),
+        obs_diff, obs_dist, _safe_unit(obs_diff, obs_dist),
+        np.asarray(obstacles.radii, dtype=float), np.asarray(obstacles.mask, dtype=bool),
+    )
+
+
+def neighbourhoods(geom: Geometry, r_max):
+    """Neighbour masks (eq. neighborhood).
+
+    obstacle j near k:  ||c_k - o_j|| - r_o,j <= r_max,k        -> (n, M)
+    agent l near k:     ||c_k - c_l|| <= r_max,k + r_max,l (l != k) -> (n, n)
+    """
+    r_max = np.asarray(r_max, dtype=float)
+    near_obs = geom.obs_mask & (geom.obs_dist - geom.obs_radius <= r_max[:, None])
+    near_agents = geom.agent_dist <= r_max[:, None] + r_max[None, :]
+    np.fill_diagonal(near_agents, False)
+    return near_obs, near_agents
+
+
+def safety_gaps(geom: Geometry, r_min):
+    """Barrier margins of eq. m_obs / m_agent (DESIGN §3.3).
+
+    obstacle: ||c_k - o_j|| - (r_o,j + r_min,k)   (n, M), +inf in empty slots
+    agents:   ||c_k - c_l|| - (r_min,k + r_min,l) (n, n), +inf on the diagonal
+    """
+    r_min = np.asarray(r_min, dtype=float)
+    obs_gap = np.where(geom.obs_mask, geom.obs_dist - (geom.obs_radius + r_min[:, None]), np.inf)
+    agent_gap = geom.agent_dist - (r_min[:, None] + r_min[None, :])
+    np.fill_diagonal(agent_gap, np.inf)
+    return obs_gap, agent_gap
+
+
+# --------------------------------------------------------------------------
+# radius (eq. rad_sol)
+# --------------------------------------------------------------------------
+def agent_distance_shares(geom: Geometry, params: TubeParams, phi):
+    """d'^(k,l) of eq. rad_agent, shape (n, n) (diagonal meaningless).
+
+    d'_kl = r_min,k + (D - r_min,kl) W_kl,  lambda = (D - r_min,kl)/(r_max,kl - r_min,kl),
+    W_kl = (1 - lambda)(1 - phi_kl) + lambda (r_max,k - r_min,k)/(r_max,kl - r_min,kl).
+    With phi_kl + phi_lk = 1:  d'_kl + d'_lk = D exactly (DESIGN §3.1).
+    """
+    r_min, r_max = params.r_min, params.r_max
+    r_min_kl = r_min[:, None] + r_min[None, :]
+    r_max_kl = r_max[:, None] + r_max[None, :]
+    span_kl = r_max_kl - r_min_kl
+    excess = geom.agent_dist - r_min_kl
+    lam = excess / span_kl
+    weight = (1.0 - lam) * (1.0 - phi) + lam * (r_max - r_min)[:, None] / span_kl
+    return r_min[:, None] + excess * weight
+
+
+def tube_radii(geom: Geometry, params: TubeParams, phi, near=None):
+    """Closed-form radius, one log-sum-exp per agent (eq. rad_sol).
+
+    r_k = -(1/nu) ln( e^{-nu r_max} + sum_{j in N_o} e^{-nu d'_j} + sum_{l in N_a} e^{-nu d'_kl} )
+
+    so r_k <= min(r_max, d'_j, d'_kl) (eq. rad_min_ineq) and a new neighbour
+    entering at the edge of the neighbourhood (d' = r_max) lowers r_k by at
+    most ln 2 / nu (DESIGN §3.7).  A positive floor (gap_floor) is applied;
+    it can only bind when a barrier margin has already been crossed.
+    """
+    near_obs, near_agents = neighbourhoods(geom, params.r_max) if near is None else near
+    nu = params.nu[:, None]
+    obs_surface = geom.obs_dist - geom.obs_radius                 # d'_j (eq. rho)
+    d_agents = agent_distance_shares(geom, params, phi)          # d'_kl (eq. rad_agent)
+    exponents = np.concatenate(
+        [
+            -nu * params.r_max[:, None],
+            np.where(near_obs, -nu * obs_surface, -np.inf),
+            np.where(near_agents, -nu * d_agents, -np.inf),
+        ],
+        axis=1,
+    )
+    top = exponents.max(axis=1, keepdims=True)                   # finite: r_max term
+    lse = top[:, 0] + np.log(np.exp(exponents - top).sum(axis=1))
+    radii = -lse / params.nu
+    return np.maximum(radii, params.gap_floor)
+
+
+# --------------------------------------------------------------------------
+# centre dynamics (eq. cen_dynamic)
+# --------------------------------------------------------------------------
+def tangential(m):
+    """A vector v with m.v = 0 and |v| = |m| (DESIGN §3.4).
+
+    2D: m rotated by +90 degrees (same sense for every agent: a consistent
+    roundabout; the pair terms v_kl = -v_lk never cancel the avoidance).
+    3D: v = m x a for the fixed axis a = e_z, a = e_x when m is parallel to
+    e_z, rescaled to |m|.
+    """
+    m = np.asarray(m, dtype=float)
+    dim = m.shape[-1]
+    if dim == 2:
+        return np.stack([-m[..., 1], m[..., 0]], axis=-1)
+    if dim != 3:
+        raise ValueError(f"tangential direction defined for dim 2 or 3, got {dim}")
+    m_norm = np.sqrt(np.einsum("...d,...d->...", m, m))
+    about_z = np.stack([m[..., 1], -m[..., 0], np.zeros_like(m[..., 0])], axis=-1)   # m x e_z
+    about_x = np.stack([np.zeros_like(m[..., 0]), m[..., 2], -m[..., 1]], axis=-1)   # m x e_x
+    z_norm = np.sqrt(np.einsum("...d,...d->...", about_z, about_z))
+    parallel = z_norm <= 1e-9 * m_norm
+    v = np.where(parallel[..., None], about_x, about_z)
+    v_norm = np.where(parallel, np.sqrt(np.einsum("...d,...d->...", about_x, about_x)), z_norm)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        scale = np.where(v_norm > 0.0, m_norm / v_norm, 0.0)
+    return v * scale[..., None]
+
+
+def goal_velocity(centres, t, params: TubeParams):
+    """gamma_k of eq. goal: h1 t_c/(t_c - t) (eta - c) before t_c, 0 after."""
+    before = t < params.t_c
+    with np.errstate(divide="ignore", invalid="ignore"):
+        gain = np.where(before, params.h1 * params.t_c / (params.t_c - t), 0.0)
+    return gain[:, None] * (params.target - np.asarray(centres, dtype=float))
+
+
+def goal_step_exact(centres, t, dt, params: TubeParams):
+    """Exact flow of eq. goal over [t, t + dt] (DESIGN §3.2).
+
+    eta - c(t + dt) = (eta - c(t)) ((t_c - t - dt)/(t_c - t))^{h1 t_c};
+    a step that reaches or crosses t_c lands exactly on eta; after t_c the
+    goal term is 0.  Explicit Euler on t_c/(t_c - t) would overshoot.
+    """
+    centres = np.asarray(centres, dtype=float)
+    before = t < params.t_c
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.clip((params.t_c - t - dt) / (params.t_c - t), 0.0, 1.0)
+    factor = np.where(before, ratio ** (params.h1 * params.t_c), 1.0)
+    return params.target + (centres - params.target) * factor[:, None]
+
+
+def repulsion_velocity(geom: Geometry, params: TubeParams, phi, near=None):
+    """Obstacle and agent terms of eq. cen_dynamic, shape (n, d).
+
+    sum_j (h2 m_j + h3 v_j) alpha_j + sum_l (hhat2 m_kl + hhat3 v_kl) beta_kl phi_kl
+    with alpha (eq. cen_dynamic's switch), m_j (eq. m_obs), beta (eq.
+    switch_agent), m_kl (eq. m_agent), v = tangential(m) (DESIGN §3.4).
+    Barrier gaps are floored at gap_floor > 0 and m is built from the unit
+    direction, so a crossed margin still pushes outward (DESIGN §3.3).
+    """
+    near_obs, near_agents = neighbourhoods(geom, params.r_max) if near is None else near
+    floor = params.gap_floor
+    obs_gap, agent_gap = safety_gaps(geom, params.r_min)
+
+    # obstacles: alpha_j = 1/(||c - o|| - r_o) - 1/r_max  (>= 0 inside N_o)
+    surface = np.maximum(geom.obs_dist - geom.obs_radius, floor[:, None])
+    alpha = np.where(near_obs, 1.0 / surface - 1.0 / params.r_max[:, None], 0.0)
+    gap = np.maximum(np.where(near_obs, obs_gap, 1.0), floor[:, None])
+    reach = np.maximum(geom.obs_dist, floor[:, None])
+    m_obs = geom.obs_unit * (reach / gap**3)[..., None]                       # eq. m_obs
+    obs_term = (params.h2[:, None, None] * m_obs + params.h3[:, None, None] * tangential(m_obs))
+    velocity = np.einsum("kmd,km->kd", obs_term, alpha)
+
+    # agents: beta_kl = 1/||c_k - c_l|| - 1/r_max,kl  (>= 0 inside N_a)
+    r_max_kl = params.r_max[:, None] + params.r_max[None, :]
+    dist = np.maximum(geom.agent_dist, floor[:, None])
+    beta = np.where(near_agents, 1.0 / dist - 1.0 / r_max_kl, 0.0)
+    gap = np.maximum(np.where(near_agents, agent_gap, 1.0), floor[:, None])
+    m_agent = geom.agent_unit * (dist / gap**3)[..., None]                    # eq. m_agent
+    agent_term = (params.hhat2[:, None, None] * m_agent
+                  + params.hhat3[:, None, None] * tangential(m_agent))
+    velocity += np.einsum("kld,kl->kd", agent_term, beta * phi)
+    return velocity
+
+
+def centre_shares(phi, t, params: TubeParams):
+    """Shares used in the centre dynamics: phi, with arrived agents' rows zeroed
+    when ``hold_after_arrival`` (see TubeParams)."""
+    if not params.hold_after_arrival:
+        return phi
+    return phi * (t < params.t_c)[:, None]
+
+
+def centre_velocity(centres, t, params: TubeParams, obstacles: Obstacles):
+    """Right-hand side of eq. cen_dynamic (for analysis/plots; stepping uses
+    the exact goal flow instead of this velocity's goal part)."""
+    geom = geometry(centres, obstacles)
+    phi = pairwise_shares(params.social, params.t_c, t, params.b, params.literal_sif)
+    return goal_velocity(centres, t, params) + repulsion_velocity(
+        geom, params, centre_shares(phi, t, params))
+
+
+# --------------------------------------------------------------------------
+# discrete-time stepping (DESIGN §3.2, §3.3)
+# --------------------------------------------------------------------------
+def limit_displacement(displacement, geom: Geometry, params: TubeParams):
+    """Scale each agent's sub-step displacement so no safety gap can be crossed.
+
+    For every sensed obstacle the approach -u_kj . Delta_k is limited to
+    theta * gap (obstacles are frozen over a step); for every other agent to
+    theta * gap / 2 (both may approach), so a gap shrinks at most by the
+    factor (1 - theta) per sub-step and never reaches zero (DESIGN §3.3).
+    Outward and tangential motion is never limited by this rule (moving
+    sideways only increases a distance).  Finally |Delta_k| <= max_step.
+    Scaling is a scalar per agent, so directions are preserved.
+
+    Returns (limited displacement, capped (n,) bool).
+    """
+    theta = params.gap_fraction
+    obs_gap, agent_gap = safety_gaps(geom, params.r_min)
+    approach_obs = -np.einsum("kmd,kd->km", geom.obs_unit, displacement)
+    approach_agents = -np.einsum("kld,kd->kl", geom.agent_unit, displacement)
+    allow_obs = theta * np.maximum(obs_gap, 0.0)
+    allow_agents = 0.5 * theta * np.maximum(agent_gap, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio_obs = np.where(geom.obs_mask & (approach_obs > allow_obs),
+                             allow_obs / approach_obs, np.inf)
+        ratio_agents = np.where(approach_agents > allow_agents,
+                                allow_agents / approach_agents, np.inf)
+    np.fill_diagonal(ratio_agents, np.inf)
+    scale = np.minimum(1.0, np.minimum(ratio_obs.min(axis=1, initial=np.inf),
+                                       ratio_agents.min(axis=1, initial=np.inf)))
+    length = np.sqrt(np.einsum("kd,kd->k", displacement, displacement)) * scale
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(length > params.max_step, scale * params.max_step / length, scale)
+    return displacement * scale[:, None], scale < 1.0
+
+
+def step_tubes(centres, t: float, dt: float, params: TubeParams, obstacles: Obstacles,
+               substeps: int = 1):
+    """Advance all tube centres from t to t + dt (obstacles frozen over the step).
+
+    Each of ``substeps`` sub-steps of length h uses Lie operator splitting:
+    an explicit step of the repulsion terms of eq. cen_dynamic (evaluated at
+    the sub-step start), then the exact goal flow over h (DESIGN §3.2) -- in
+    this order the sub-step that reaches t_c lands exactly on eta (Theorem
+    part (i)).  The resulting displacement is then limited by
+    ``limit_displacement`` (DESIGN §3.3).  A sub-step that starts with a
+    crossed margin is counted in ``StepReport.violations``.
+
+    Returns (new centres (n, d), StepReport).
+    """
+    centres = np.array(centres, dtype=float)
+    h = dt / substeps
+    capped = np.zeros(params.n, dtype=bool)
+    violations = 0
+    min_obs_gap = np.inf
+    min_agent_gap = np.inf
+    for i in range(substeps):
+        t_i = t + i * h
+        geom = geometry(centres, obstacles)
+        near = neighbourhoods(geom, params.r_max)
+        obs_gap, agent_gap = safety_gaps(geom, params.r_min)
+        violations += int((obs_gap <= 0.0).sum()) + int(np.triu(agent_gap <= 0.0, 1).sum())
+        min_obs_gap = min(min_obs_gap, float(obs_gap.min(initial=np.inf)))
+        min_agent_gap = min(min_agent_gap, float(agent_gap.min(initial=np.inf)))
+        phi = pairwise_shares(params.social, params.t_c, t_i, params.b, params.literal_sif)
+        pushed = centres + h * repulsion_velocity(geom, params, centre_shares(phi, t_i, params),
+                                                  near)
+        displacement = goal_step_exact(pushed, t_i, h, params) - centres
+        displacement, capped_i = limit_displacement(displacement, geom, params)
+        capped |= capped_i
+        centres = centres + displacement
+    return centres, StepReport(capped, violations, min_obs_gap, min_agent_gap)
+
+
+class TubeSystem:
+    """State holder for all tubes: centres c(t) (n, d) and the time t.
+
+    Radii are not state: they are the closed form eq. rad_sol of the current
+    centres, obstacles and shares, evaluated by ``radii(obstacles)``.
+    """
+
+    def __init__(self, params: TubeParams, starts, t0: float = 0.0, substeps: int = 1):
+        self.params = params
+        self.centres = np.array(starts, dtype=float)          # c(0) = s (eq. cen_dynamic)
+        if self.centres.shape != params.target.shape:
+            raise ValueError("starts and targets must have the same shape (n, d)")
+        self.t0 = float(t0)
+        self.steps = 0
+        self.t = float(t0)
+        self.substeps = int(substeps)
+
+    def shares(self, t: float | None = None):
+        p = self.params
+        return pairwise_shares(p.social, p.t_c, self.t if t is None else t, p.b, p.literal_sif)
+
+    def radii(self, obstacles: Obstacles):
+        """r(t) for the current centres (eq. rad_sol)."""
+        return tube_radii(geometry(self.centres, obstacles), self.params, self.shares())
+
+    def step(self, dt: float, obstacles: Obstacles) -> StepReport:
+        self.centres, report = step_tubes(self.centres, self.t, dt, self.params, obstacles,
+                                          self.substeps)
+        self.steps += 1
+        self.t = self.t0 + self.steps * dt      # no drift from repeated additions
+        return report

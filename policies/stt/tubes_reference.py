@@ -1,0 +1,220 @@
+"""Slow, readable per-agent reference of the tube synthesis (test oracle).
+
+Plain loops in the paper's notation (agent k, obstacle j, neighbour l), no
+numpy broadcasting tricks.  It implements exactly the same mathematics and
+the same DESIGN §3 decisions as ``tubes.py`` (which must agree with it to
+1e-9) and is meant as the oracle for later accelerated kernels.  Never use
+it on a hot path.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .tubes import Obstacles, StepReport, TubeParams
+
+__all__ = ["shares_reference", "radii_reference", "repulsion_reference",
+           "step_reference", "tangential_reference"]
+
+
+def _decay(t_c_k, t, b):
+    """eq. SIF decay factor of agent k (b = 0: a step at t_c)."""
+    if t <= t_c_k:
+        return 1.0
+    if b == 0.0:
+        return 0.0
+    return math.exp(-((t - t_c_k) / b) ** 2)
+
+
+def _log_weight(s_k, t_c_k, t, b):
+    if t <= t_c_k:
+        return math.log(s_k)
+    if b == 0.0:
+        return -math.inf
+    return math.log(s_k) - ((t - t_c_k) / b) ** 2
+
+
+def shares_reference(social, t_c, t, b, literal=False):
+    """phi^(k,l)(s, t) (eq. SIF; default normalised form DESIGN §3.1)."""
+    n = len(social)
+    phi = np.zeros((n, n))
+    for k in range(n):
+        for l in range(n):
+            if k == l:
+                continue
+            s_k, s_l = social[k], social[l]
+            if literal:
+                phi[k, l] = s_k / (s_k + s_l) * _decay(t_c[k], t, b[k])
+                continue
+            lw_k = _log_weight(s_k, t_c[k], t, b[k])
+            lw_l = _log_weight(s_l, t_c[l], t, b[l])
+            if lw_k == -math.inf and lw_l == -math.inf:
+                phi[k, l] = s_k / (s_k + s_l)
+            else:
+                # w_k / (w_k + w_l) = 1 / (1 + exp(lw_l - lw_k))
+                phi[k, l] = 0.5 * (1.0 + math.tanh(0.5 * (lw_k - lw_l)))
+    return phi
+
+
+def _norm(v):
+    return math.sqrt(sum(x * x for x in v))
+
+
+def _unit(v):
+    length = _norm(v)
+    if length > 0.0:
+        return [x / length for x in v]
+    return [1.0] + [0.0] * (len(v) - 1)
+
+
+def tangential_reference(m):
+    """DESIGN §3.4: +90 deg rotation (2D); m x e_z, else m x e_x (3D); |v| = |m|."""
+    if len(m) == 2:
+        return [-m[1], m[0]]
+    v = [m[1], -m[0], 0.0]                       # m x e_z
+    if _norm(v) <= 1e-9 * _norm(m):
+        v = [0.0, m[2], -m[1]]                   # m x e_x
+    length = _norm(v)
+    if length == 0.0:
+        return [0.0, 0.0, 0.0]
+    return [x * _norm(m) / length for x in v]
+
+
+def radii_reference(centres, t, params: TubeParams, obstacles: Obstacles):
+    """r^(k)(t) by eq. rad_sol, neighbour by neighbour."""
+    n = params.n
+    phi = shares_reference(params.social, params.t_c, t, params.b, params.literal_sif)
+    radii = np.zeros(n)
+    for k in range(n):
+        c_k = centres[k]
+        nu = params.nu[k]
+        exponents = [-nu * params.r_max[k]]
+        for j in range(obstacles.slots):                       # N_o^(k), eq. neighborhood
+            if not obstacles.mask[k, j]:
+                continue
+            d_j = _norm(c_k - obstacles.positions[k, j]) - obstacles.radii[k, j]   # d'_j
+            if d_j <= params.r_max[k]:
+                exponents.append(-nu * d_j)
+        for l in range(n):                                     # N_a^(k)
+            if l == k:
+                continue
+            D = _norm(c_k - centres[l])
+            r_max_kl = params.r_max[k] + params.r_max[l]
+            r_min_kl = params.r_min[k] + params.r_min[l]
+            if D > r_max_kl:
+                continue
+            lam = (D - r_min_kl) / (r_max_kl - r_min_kl)
+            W = ((1 - lam) * (1 - phi[k, l])
+                 + lam * (params.r_max[k] - params.r_min[k]) / (r_max_kl - r_min_kl))
+            exponents.append(-nu * (params.r_min[k] + (D - r_min_kl) * W))   # d'^(k,l)
+        top = max(exponents)
+        r = -(top + math.log(sum(math.exp(e - top) for e in exponents))) / nu
+        radii[k] = max(r, params.gap_floor[k])
+    return radii
+
+
+def repulsion_reference(centres, t, params: TubeParams, obstacles: Obstacles):
+    """Obstacle + agent terms of eq. cen_dynamic for every agent (n, d)."""
+    n, dim = params.n, params.dim
+    phi = shares_reference(params.social, params.t_c, t, params.b, params.literal_sif)
+    out = np.zeros((n, dim))
+    for k in range(n):
+        c_k = centres[k]
+        floor = params.gap_floor[k]
+        total = [0.0] * dim
+        for j in range(obstacles.slots):
+            if not obstacles.mask[k, j]:
+                continue
+            o_j, r_o = obstacles.positions[k, j], obstacles.radii[k, j]
+            dist = _norm(c_k - o_j)
+            if dist - r_o > params.r_max[k]:
+                continue
+            alpha = 1.0 / max(dist - r_o, floor) - 1.0 / params.r_max[k]
+            gap = max(dist - (r_o + params.r_min[k]), floor)
+            u = _unit(c_k - o_j)
+            m = [x * max(dist, floor) / gap**3 for x in u]                      # eq. m_obs
+            v = tangential_reference(m)
+            for i in range(dim):
+                total[i] += (params.h2[k] * m[i] + params.h3[k] * v[i]) * alpha
+        for l in range(n):
+            if l == k:
+                continue
+            D = _norm(c_k - centres[l])
+            r_max_kl = params.r_max[k] + params.r_max[l]
+            if D > r_max_kl:
+                continue
+            beta = 1.0 / max(D, floor) - 1.0 / r_max_kl                          # eq. switch_agent
+            gap = max(D - (params.r_min[k] + params.r_min[l]), floor)
+            u = _unit(c_k - centres[l])
+            m = [x * max(D, floor) / gap**3 for x in u]                          # eq. m_agent
+            v = tangential_reference(m)
+            share = phi[k, l]
+            if params.hold_after_arrival and t >= params.t_c[k]:
+                share = 0.0                      # arrived tube holds eta (TubeParams)
+            for i in range(dim):
+                total[i] += (params.hhat2[k] * m[i] + params.hhat3[k] * v[i]) * beta * share
+        out[k] = total
+    return out
+
+
+def _goal_reference(c_k, t, h, k, params):
+    if t >= params.t_c[k]:
+        return np.array(c_k, dtype=float)
+    ratio = min(max((params.t_c[k] - t - h) / (params.t_c[k] - t), 0.0), 1.0)
+    factor = ratio ** (params.h1[k] * params.t_c[k])
+    return params.target[k] + (c_k - params.target[k]) * factor
+
+
+def step_reference(centres, t, dt, params: TubeParams, obstacles: Obstacles, substeps=1):
+    """Same contract as ``tubes.step_tubes``, agent by agent."""
+    n = params.n
+    centres = np.array(centres, dtype=float)
+    h = dt / substeps
+    theta = params.gap_fraction
+    capped = np.zeros(n, dtype=bool)
+    violations = 0
+    min_obs_gap = math.inf
+    min_agent_gap = math.inf
+    for i in range(substeps):
+        t_i = t + i * h
+        repulsion = repulsion_reference(centres, t_i, params, obstacles)
+        new = centres.copy()
+        for k in range(n):
+            c_k = centres[k]
+            # repulsion first, then the exact goal flow (lands on eta at t_c)
+            delta = _goal_reference(c_k + h * repulsion[k], t_i, h, k, params) - c_k
+            scale = 1.0
+            for j in range(obstacles.slots):
+                if not obstacles.mask[k, j]:
+                    continue
+                diff = c_k - obstacles.positions[k, j]
+                gap = _norm(diff) - (obstacles.radii[k, j] + params.r_min[k])
+                if gap <= 0.0:
+                    violations += 1
+                min_obs_gap = min(min_obs_gap, gap)
+                approach = -float(np.dot(_unit(diff), delta))
+                allow = theta * max(gap, 0.0)
+                if approach > allow:
+                    scale = min(scale, allow / approach)
+            for l in range(n):
+                if l == k:
+                    continue
+                diff = c_k - centres[l]
+                gap = _norm(diff) - (params.r_min[k] + params.r_min[l])
+                if l > k:
+                    if gap <= 0.0:
+                        violations += 1
+                    min_agent_gap = min(min_agent_gap, gap)
+                approach = -float(np.dot(_unit(diff), delta))
+                allow = 0.5 * theta * max(gap, 0.0)
+                if approach > allow:
+                    scale = min(scale, allow / approach)
+            length = _norm(delta) * scale
+            if length > params.max_step[k]:
+                scale *= params.max_step[k] / length
+            if scale < 1.0:
+                capped[k] = True
+            new[k] = c_k + scale * delta
+        centres = new
+    return centres, StepReport(capped, violations, min_obs_gap, min_agent_gap)

@@ -1,0 +1,352 @@
+"""Tube synthesis: paper equations, DESIGN §3 decisions, safety properties."""
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from policies.stt import tubes as T
+from policies.stt import tubes_reference as R
+from policies.stt.config import STTConfig
+
+FAST = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# STT_EXAMPLES=200 runs the random-task property test longer than CI does.
+SLOW = settings(max_examples=int(os.environ.get("STT_EXAMPLES", 15)), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+def _params(targets, t_c, social, **kw):
+    n = len(targets)
+    base = dict(h1=1.5 / np.asarray(t_c, float), h2=1.0, h3=1.0, hhat2=0.05, hhat3=0.05,
+                r_min=0.6, r_max=0.9, nu=50 / 0.9, b=0.5)
+    base.update(kw)
+    return T.TubeParams(target=np.asarray(targets, float), t_c=t_c, social=social, **base)
+
+
+# --------------------------------------------------------------------------
+# random admissible tasks (Assumption 3) with a few static obstacles
+# --------------------------------------------------------------------------
+@st.composite
+def tasks_with_obstacles(draw):
+    dim = draw(st.sampled_from([2, 3]))
+    n = draw(st.integers(2, 5))
+    rng = np.random.default_rng(draw(st.integers(0, 2**31 - 1)))
+    layout = draw(st.sampled_from(["circle", "random"]))
+    d_target = 1.0
+    if layout == "circle":
+        radius = rng.uniform(3.0, 5.0)
+        angles = 2 * np.pi * np.arange(n) / n + rng.uniform(0, 2 * np.pi)
+        starts = np.zeros((n, dim))
+        starts[:, 0], starts[:, 1] = radius * np.cos(angles), radius * np.sin(angles)
+        targets = -starts
+    else:
+        side = 3.0 * (2 * n) ** (1.0 / dim) + 2.0          # room for 2n separated points
+        points = []
+        for _attempt in range(10_000):
+            p = rng.uniform(-side / 2, side / 2, dim)
+            if all(np.linalg.norm(p - q) >= 2.2 for q in points):
+                points.append(p)
+                if len(points) == 2 * n:
+                    break
+        assert len(points) == 2 * n
+        starts, targets = np.array(points[:n]), np.array(points[n:])
+    obstacles, radii = [], []
+    anchors = np.vstack([starts, targets])
+    for _ in range(draw(st.integers(0, 3))):
+        for _attempt in range(50):
+            o = rng.uniform(-3.0, 3.0, dim)
+            r_o = rng.uniform(0.2, 0.5)
+            # Assumption 3: starts/targets at least r_max (+ slack) from the unsafe set.
+            # Obstacles also keep room for a tube between them: two balls closer than a
+            # tube diameter form a trap from which no centre reaches its target by t_c,
+            # which breaks Assumption 3 at t_c (the paper's guarantee (i) presumes it).
+            far_from_anchors = np.all(np.linalg.norm(anchors - o, axis=1) - r_o > d_target + 0.3)
+            room = all(np.linalg.norm(o - q) - r_o - rq > 2 * d_target + 0.5
+                       for q, rq in zip(obstacles, radii))
+            if far_from_anchors and room:
+                obstacles.append(o)
+                radii.append(r_o)
+                break
+    tasks = [dict(start=starts[k], target=targets[k], start_radius=d_target,
+                  target_radius=d_target, t_c=float(rng.uniform(3.0, 6.0)),
+                  social=float(rng.uniform(0.05, 0.95)), body_radius=0.1, order=1)
+             for k in range(n)]
+    obs = (np.array(obstacles).reshape(-1, dim), np.array(radii))
+    return tasks, obs
+
+
+@SLOW
+@given(tasks_with_obstacles())
+def test_random_tasks_tubes_are_safe_and_reach(case):
+    """Integrate tubes alone to t_c + 1 s at dt = 0.02 s and check every step:
+    disjoint tubes (Thm (iii)), off obstacles (ii), 0 < r <= r_max (iv),
+    inside the target ball after t_c (i)."""
+    tasks, (obs_pos, obs_rad) = case
+    cfg = STTConfig.auto(tasks).resolve(tasks)
+    params = cfg.tube_params(tasks)
+    starts = np.array([tk["start"] for tk in tasks])
+    d_t = np.array([tk["target_radius"] for tk in tasks])
+    obstacles = T.Obstacles.shared(obs_pos, obs_rad, params.n)
+    system = T.TubeSystem(params, starts, substeps=cfg.substeps)
+    dt = 0.02
+    steps = int(math.ceil((params.t_c.max() + 1.0) / dt))
+    violations = 0
+    for _ in range(steps):
+        radii = system.radii(obstacles)
+        c = system.centres
+        assert np.all(radii > 0) and np.all(radii <= params.r_max + 1e-12)
+        dist = np.linalg.norm(c[:, None] - c[None], axis=-1)
+        np.fill_diagonal(dist, np.inf)
+        assert np.all(dist > radii[:, None] + radii[None, :]), "tubes intersect"
+        if len(obs_rad):
+            surface = np.linalg.norm(c[:, None] - obs_pos[None], axis=-1) - obs_rad[None]
+            assert np.all(surface > radii[:, None]), "tube hits an obstacle"
+        arrived = system.t >= params.t_c - 1e-12
+        miss = np.linalg.norm(c - params.target, axis=1) + radii - d_t
+        assert np.all(miss[arrived] <= 1e-9), "tube not inside its target after t_c"
+        violations += system.step(dt, obstacles).violations
+    assert violations == 0
+
+
+@settings(max_examples=10, deadline=None)
+@given(st.floats(1.0, 6.0), st.floats(1.05, 3.0), st.sampled_from([2, 3]),
+       st.integers(0, 10_000))
+def test_isolated_agent_follows_closed_form(t_c, h1_tc, dim, seed):
+    """c(t) = eta + (s - eta) ((t_c - t)/t_c)^{h1 t_c} (Thm (i)) to 1e-9, then c = eta."""
+    rng = np.random.default_rng(seed)
+    start, target = rng.normal(size=dim) * 5, rng.normal(size=dim) * 5
+    h1 = h1_tc / t_c
+    params = _params(target[None], [t_c], [0.5], h1=h1)
+    system = T.TubeSystem(params, start[None], substeps=3)
+    dt = 0.02
+    obstacles = T.Obstacles.empty(1, dim)
+    for _ in range(int((t_c + 0.5) / dt)):
+        system.step(dt, obstacles)
+        t = system.t
+        expected = target + (start - target) * (max(t_c - t, 0.0) / t_c) ** (h1 * t_c)
+        assert np.allclose(system.centres[0], expected, atol=1e-9, rtol=0)
+    assert np.array_equal(system.centres[0], target) or np.allclose(system.centres[0], target,
+                                                                     atol=1e-12)
+
+
+def test_goal_step_lands_on_target_when_crossing_t_c():
+    params = _params([[3.0, 0.0]], [1.0], [0.5], h1=0.5)  # h1 t_c < 1 still lands exactly
+    c = T.goal_step_exact(np.array([[0.0, 0.0]]), 0.99, 0.05, params)
+    assert np.array_equal(c, [[3.0, 0.0]])
+    c = T.goal_step_exact(np.array([[1.0, 1.0]]), 1.5, 0.05, params)   # after t_c: frozen
+    assert np.array_equal(c, [[1.0, 1.0]])
+
+
+# --------------------------------------------------------------------------
+# social interaction function
+# --------------------------------------------------------------------------
+@FAST
+@given(st.integers(2, 6), st.floats(0.0, 40.0), st.sampled_from([0.0, 0.1, 0.5, 1.0]),
+       st.integers(0, 10_000))
+def test_shares_sum_to_one(n, t, b, seed):
+    rng = np.random.default_rng(seed)
+    social = rng.uniform(0.01, 0.99, n)
+    t_c = rng.uniform(1.0, 10.0, n)
+    phi = T.pairwise_shares(social, t_c, t, np.full(n, b))
+    off = ~np.eye(n, dtype=bool)
+    assert np.all(np.isfinite(phi))
+    assert np.allclose((phi + phi.T)[off], 1.0, atol=1e-15)
+    assert np.all((phi >= 0) & (phi <= 1)) and np.all(np.diag(phi) == 0)
+    before = t < t_c
+    both = before[:, None] & before[None, :] & off
+    paper = social[:, None] / (social[:, None] + social[None, :])
+    assert np.allclose(phi[both], paper[both], atol=1e-12)   # identical to eq. SIF before t_c
+
+
+def test_shares_hand_responsibility_to_the_travelling_agent():
+    social, t_c, b = np.array([0.3, 0.7]), np.array([2.0, 10.0]), np.full(2, 0.5)
+    phi = T.pairwise_shares(social, t_c, 4.0, b)
+    assert phi[0, 1] < 1e-6 and phi[1, 0] > 1 - 1e-6
+    lit = T.pairwise_shares(social, t_c, 4.0, b, literal=True)
+    assert lit[0, 1] < 1e-6 and math.isclose(lit[1, 0], 0.7)        # sums to 0.7 only
+    # both decayed with b = 0: 0/0 guarded, split by s
+    phi0 = T.pairwise_shares(social, t_c, 20.0, np.zeros(2))
+    assert np.allclose(phi0[0, 1], 0.3) and np.allclose(phi0[1, 0], 0.7)
+
+
+def test_agent_distance_shares_add_up_to_distance():
+    """d'_kl + d'_lk = ||c_k - c_l|| when phi_kl + phi_lk = 1 (DESIGN §3.1)."""
+    rng = np.random.default_rng(3)
+    n = 6
+    centres = rng.uniform(-2, 2, (n, 2))
+    params = _params(np.zeros((n, 2)), rng.uniform(1, 5, n), rng.uniform(0.1, 0.9, n),
+                     r_min=rng.uniform(0.3, 0.5, n), r_max=rng.uniform(0.6, 0.9, n))
+    geom = T.geometry(centres, T.Obstacles.empty(n, 2))
+    phi = T.pairwise_shares(params.social, params.t_c, 3.0, params.b)
+    d_share = T.agent_distance_shares(geom, params, phi)
+    off = ~np.eye(n, dtype=bool)
+    assert np.allclose((d_share + d_share.T)[off], geom.agent_dist[off], atol=1e-12)
+
+
+def test_literal_sif_overlaps_after_arrival_default_never():
+    """Agent A sits on its target (t_c = 1 s); B (t_c = 10 s) drives through it.
+    With the paper's literal SIF, A's share decays while B's stays s_B/(s_A+s_B)
+    < 1, so d'_AB + d'_BA > D and the tubes overlap; the default never does."""
+    starts = np.array([[0.0, 0.0], [-5.0, 0.2]])
+    targets = np.array([[0.0, 0.0], [5.0, 0.2]])
+
+    def worst_gap(literal):
+        params = _params(targets, [1.0, 10.0], [0.5, 0.5], h1=[1.5, 0.15], hhat2=0.05,
+                         hhat3=0.05, literal_sif=literal)
+        system = T.TubeSystem(params, starts, substeps=2)
+        obstacles = T.Obstacles.empty(2, 2)
+        worst = np.inf
+        for _ in range(int(11.0 / 0.02)):
+            r = system.radii(obstacles)
+            c = system.centres
+            worst = min(worst, np.linalg.norm(c[0] - c[1]) - r.sum())
+            system.step(0.02, obstacles)
+        return worst
+
+    assert worst_gap(literal=True) < -0.05        # tubes overlap by centimetres
+    assert worst_gap(literal=False) > 0.0
+
+
+# --------------------------------------------------------------------------
+# radius (eq. rad_sol, DESIGN §3.7)
+# --------------------------------------------------------------------------
+def test_radius_is_r_max_alone_and_drops_at_most_ln2_over_nu():
+    params = _params(np.zeros((2, 2)), [5.0, 5.0], [0.5, 0.5])
+    far = T.geometry(np.array([[0.0, 0.0], [10.0, 0.0]]), T.Obstacles.empty(2, 2))
+    phi = T.pairwise_shares(params.social, params.t_c, 0.0, params.b)
+    assert np.allclose(T.tube_radii(far, params, phi), 0.9)
+    edge = T.geometry(np.array([[0.0, 0.0], [1.8, 0.0]]), T.Obstacles.empty(2, 2))
+    r = T.tube_radii(edge, params, phi)                       # neighbour enters (D = r_max,kl)
+    assert np.all(0.9 - r <= math.log(2) / params.nu + 1e-12)
+    # an obstacle entering N_o at d'_j = r_max
+    obstacles = T.Obstacles.shared([[0.9 + 0.3, 0.0]], [0.3], 1)
+    one = _params(np.zeros((1, 2)), [5.0], [0.5])
+    r = T.tube_radii(T.geometry(np.zeros((1, 2)), obstacles), one, np.zeros((1, 1)))
+    assert 0.0 < 0.9 - r[0] <= math.log(2) / one.nu[0] + 1e-12
+
+
+def test_radius_below_every_neighbour_distance():
+    rng = np.random.default_rng(7)
+    n = 5
+    centres = rng.uniform(-1.5, 1.5, (n, 2))
+    obstacles = T.Obstacles.shared(rng.uniform(-3, 3, (4, 2)), rng.uniform(0.1, 0.3, 4), n)
+    params = _params(np.zeros((n, 2)), np.full(n, 5.0), rng.uniform(0.1, 0.9, n),
+                     r_min=0.3, r_max=0.6, nu=50 / 0.6)
+    geom = T.geometry(centres, obstacles)
+    phi = T.pairwise_shares(params.social, params.t_c, 0.0, params.b)
+    near_obs, near_agents = T.neighbourhoods(geom, params.r_max)
+    r = T.tube_radii(geom, params, phi)
+    d_share = T.agent_distance_shares(geom, params, phi)
+    surface = geom.obs_dist - geom.obs_radius
+    for k in range(n):
+        assert r[k] <= params.r_max[k]
+        assert np.all(r[k] < surface[k][near_obs[k]])
+        assert np.all(r[k] < d_share[k][near_agents[k]])
+
+
+# --------------------------------------------------------------------------
+# tangential directions (DESIGN §3.4)
+# --------------------------------------------------------------------------
+vectors3 = st.lists(st.floats(-1e3, 1e3, allow_subnormal=False), min_size=3, max_size=3)
+
+
+@FAST
+@given(st.lists(vectors3, min_size=1, max_size=8), st.floats(0.0, 5.0))
+def test_tangential_3d_is_perpendicular_and_same_length(rows, z_only_scale):
+    m = np.array(rows + [[0.0, 0.0, z_only_scale], [0.0, 0.0, -1.0], [1e-12, 0.0, 1.0]])
+    v = T.tangential(m)
+    assert np.allclose(np.einsum("kd,kd->k", m, v), 0.0, atol=1e-9 * (1 + np.abs(m).max()) ** 2)
+    assert np.allclose(np.linalg.norm(v, axis=1), np.linalg.norm(m, axis=1), rtol=1e-9, atol=1e-12)
+    for row, expect in zip(m, v):
+        assert np.allclose(R.tangential_reference(list(row)), expect, atol=1e-9)
+
+
+def test_tangential_2d_rotates_plus_90_degrees():
+    m = np.array([[1.0, 0.0], [0.0, 2.0], [3.0, 4.0]])
+    v = T.tangential(m)
+    assert np.allclose(v, [[0.0, 1.0], [-2.0, 0.0], [-4.0, 3.0]])
+    assert np.allclose((m * v).sum(axis=1), 0)
+    # pair terms are opposite: v_kl = -v_lk (consistent roundabout)
+    assert np.allclose(T.tangential(-m), -v)
+
+
+# --------------------------------------------------------------------------
+# discrete-time barrier safety (DESIGN §3.3)
+# --------------------------------------------------------------------------
+def test_crossed_margin_still_pushes_outward_and_is_reported():
+    params = _params(np.array([[5.0, 0.0], [-5.0, 0.0]]), [5.0, 5.0], [0.5, 0.5])
+    centres = np.array([[-0.5, 0.0], [0.5, 0.0]])       # D = 1.0 < r_min,kl = 1.2
+    geom = T.geometry(centres, T.Obstacles.empty(2, 2))
+    phi = T.pairwise_shares(params.social, params.t_c, 0.0, params.b)
+    rep = T.repulsion_velocity(geom, params, phi)
+    assert np.all(np.einsum("kd,kd->k", rep, geom.agent_unit[[0, 1], [1, 0]]) > 0)  # outward
+    new, report = T.step_tubes(centres, 0.0, 0.02, params, T.Obstacles.empty(2, 2), substeps=2)
+    assert report.violations >= 1 and report.min_agent_gap < 0
+    assert np.linalg.norm(new[0] - new[1]) >= 1.0 - 1e-12  # never closer
+
+
+@FAST
+@given(st.floats(1e-4, 0.3), st.floats(0.0, np.pi), st.floats(1.0, 1e4), st.integers(0, 999))
+def test_one_step_never_closes_more_than_theta_of_a_gap(gap, angle, gain, seed):
+    """Stiff gains, long step: every safety gap keeps >= (1 - theta) of itself."""
+    rng = np.random.default_rng(seed)
+    r_min = 0.6
+    direction = np.array([np.cos(angle), np.sin(angle)])
+    centres = np.array([[0.0, 0.0], direction * (2 * r_min + gap), rng.uniform(3, 4, 2)])
+    obstacles = T.Obstacles.shared([[0.0, -(0.6 + r_min + gap)], [-3.0, 0.0]], [0.6, 0.4], 3)
+    targets = -centres + rng.normal(size=(3, 2))
+    params = _params(targets, [1.0, 1.0, 1.0], rng.uniform(0.1, 0.9, 3), hhat2=gain,
+                     hhat3=gain, h2=gain, h3=gain, h1=3.0)
+    geom0 = T.geometry(centres, obstacles)
+    obs_gap0, agent_gap0 = T.safety_gaps(geom0, params.r_min)
+    new, report = T.step_tubes(centres, 0.9, 0.09, params, obstacles, substeps=1)
+    obs_gap1, agent_gap1 = T.safety_gaps(T.geometry(new, obstacles), params.r_min)
+    theta = params.gap_fraction
+    assert np.all(obs_gap0 > 0) and np.all(agent_gap0 > 0)   # admissible start
+    assert np.all(obs_gap1 >= (1 - theta) * obs_gap0 - 1e-12)
+    off = ~np.eye(3, dtype=bool)
+    assert np.all(agent_gap1[off] >= (1 - theta) * agent_gap0[off] - 1e-12)
+    assert report.violations == 0
+
+
+# --------------------------------------------------------------------------
+# vectorised vs reference (oracle for later kernels)
+# --------------------------------------------------------------------------
+@FAST
+@given(st.integers(1, 5), st.sampled_from([2, 3]), st.integers(0, 4), st.floats(0.0, 12.0),
+       st.booleans(), st.integers(0, 100_000))
+def test_vectorised_matches_reference(n, dim, slots, t, literal, seed):
+    rng = np.random.default_rng(seed)
+    # a crowded box so neighbourhoods, near-margin and crossed-margin cases all occur
+    centres = rng.uniform(-1.5, 1.5, (n, dim))
+    positions = rng.uniform(-2.5, 2.5, (n, slots, dim))
+    radii = rng.uniform(0.05, 0.4, (n, slots))
+    mask = rng.random((n, slots)) < 0.7
+    obstacles = T.Obstacles(positions, radii, mask)
+    r_min = rng.uniform(0.2, 0.4, n)
+    r_max = r_min + rng.uniform(0.1, 0.4, n)
+    params = T.TubeParams(target=rng.uniform(-3, 3, (n, dim)), t_c=rng.uniform(1, 10, n),
+                          social=rng.uniform(0.05, 0.95, n), h1=rng.uniform(0.2, 2.0, n),
+                          h2=rng.uniform(0.1, 1, n), h3=rng.uniform(0.1, 1, n),
+                          hhat2=rng.uniform(0.01, 1, n), hhat3=rng.uniform(0.01, 1, n),
+                          r_min=r_min, r_max=r_max, nu=50 / r_max,
+                          b=rng.choice([0.0, 0.3, 1.0], n), literal_sif=literal)
+    phi = T.pairwise_shares(params.social, params.t_c, t, params.b, literal)
+    assert np.allclose(phi, R.shares_reference(params.social, params.t_c, t, params.b, literal),
+                       atol=1e-12)
+    geom = T.geometry(centres, obstacles)
+    assert np.allclose(T.tube_radii(geom, params, phi),
+                       R.radii_reference(centres, t, params, obstacles), atol=1e-9, rtol=0)
+    fast = T.repulsion_velocity(geom, params, T.centre_shares(phi, t, params))
+    slow = R.repulsion_reference(centres, t, params, obstacles)
+    assert np.allclose(fast, slow, rtol=1e-9, atol=1e-9)
+    new_fast, rep_fast = T.step_tubes(centres, t, 0.02, params, obstacles, substeps=3)
+    new_slow, rep_slow = R.step_reference(centres, t, 0.02, params, obstacles, substeps=3)
+    assert np.allclose(new_fast, new_slow, atol=1e-9, rtol=0)
+    assert np.array_equal(rep_fast.capped, rep_slow.capped)
+    assert rep_fast.violations == rep_slow.violations
+    assert rep_fast.min_agent_gap == pytest.approx(rep_slow.min_agent_gap, abs=1e-9)
+    assert rep_fast.min_obstacle_gap == pytest.approx(rep_slow.min_obstacle_gap, abs=1e-9)
