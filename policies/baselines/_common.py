@@ -1,0 +1,184 @@
+"""Shared plumbing of the baseline policies (not a baseline itself).
+
+* :class:`BaselinePolicy` – a :class:`~policies.base.TaskPolicy` that stacks
+  all live agents' observations into one ``(B, size)`` batch and unpacks it
+  once, keeps per-agent arrays of the task specs, and provides the nominal
+  goal-seeking command of :class:`~policies.basic.NominalPolicy` as the
+  desired input ``û`` (reused, not rewritten).
+* :func:`solve_qp` – a thin call of the DAQP active-set solver
+  (``pip install daqp``; 5–10 µs for the 2–3 variable, ~20-row QPs here).
+* Diagnostics counters: every fallback is counted and reported by
+  ``policy.diagnostics()``.
+
+Nothing here reads env internals: only ``env.unwrapped.obs_layout``,
+``possible_agents``, the observations and ``infos[a]["task"]``.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+
+from ..base import TaskPolicy
+from ..basic import NominalPolicy
+
+try:  # the `baselines` extra
+    import daqp as _daqp
+except ImportError as err:  # pragma: no cover - exercised only without the extra
+    _daqp = None
+    _DAQP_ERROR = err
+
+INF = 1e30  # DAQP's "no bound"
+EXIT_OPTIMAL = (1, 2)  # DAQP exit flags: 1 optimal, 2 soft-optimal
+EXIT_INFEASIBLE = -1
+
+
+def require_daqp():
+    if _daqp is None:
+        raise ImportError(f"the QP baselines need the 'daqp' package (pip install daqp): {_DAQP_ERROR}")
+    return _daqp
+
+
+def solve_qp(H, f, A, b_upper, b_lower, lo=None, hi=None):
+    """``min ½xᵀHx + fᵀx  s.t.  b_lower ≤ A x ≤ b_upper,  lo ≤ x ≤ hi`` with DAQP.
+
+    Returns ``(x, exitflag)``; ``exitflag in EXIT_OPTIMAL`` means solved,
+    ``EXIT_INFEASIBLE`` means the constraints have no common point.
+    """
+    daqp = require_daqp()
+    nvar = H.shape[0]
+    A = np.ascontiguousarray(A, dtype=np.float64).reshape(-1, nvar)
+    if lo is not None:
+        bu = np.concatenate([hi, b_upper])
+        bl = np.concatenate([lo, b_lower])
+    else:
+        bu, bl = np.asarray(b_upper, np.float64), np.asarray(b_lower, np.float64)
+    x, _, exitflag, _ = daqp.solve(np.ascontiguousarray(H, dtype=np.float64),
+                                   np.ascontiguousarray(f, dtype=np.float64), A,
+                                   np.ascontiguousarray(bu, dtype=np.float64),
+                                   np.ascontiguousarray(bl, dtype=np.float64))
+    return np.asarray(x, dtype=np.float64), int(exitflag)
+
+
+def scale_into_box(u: np.ndarray, bound: np.ndarray) -> np.ndarray:
+    """Scale each row of ``u`` (B, d) uniformly (keeping its direction) so that
+    ``|u_c| <= bound`` (B,) per coordinate."""
+    peak = np.abs(u).max(axis=-1)
+    factor = np.minimum(1.0, bound / np.maximum(peak, 1e-300))
+    return u * factor[..., None]
+
+
+class BaselinePolicy(TaskPolicy):
+    """Base of the baselines: batching, task arrays, nominal input, counters.
+
+    Keywords common to all baselines:
+    ``margin`` – extra clearance (m) added to the sum of body radii in every
+    safety distance (default 0.1 m); ``k_v`` – gain (1/s) of the
+    velocity-tracking acceleration ``a = k_v (v_des - v)`` used for order-2
+    agents by the single-integrator methods; ``nominal`` – keywords of the
+    :class:`NominalPolicy` that gives ``û``.
+    """
+
+    name = "baseline"
+    COUNTERS: tuple[str, ...] = ("steps",)  # always reported, 0 when never hit
+
+    def __init__(self, env, margin: float = 0.1, k_v: float = 4.0, nominal: dict | None = None):
+        super().__init__(env)
+        if margin < 0:
+            raise ValueError("margin must be >= 0")
+        self.dim = int(self.layout.dim)
+        self.margin = float(margin)
+        self.k_v = float(k_v)
+        self._nominal_kw = dict(nominal or {})
+        self.nominal = NominalPolicy(env, **self._nominal_kw)
+        self._vel_nominal = NominalPolicy(env, **self._nominal_kw)
+        self.counts: Counter = Counter()
+        self._cache_key = None
+
+    # --- episode ----------------------------------------------------------
+    def reset(self, obs: dict, infos: dict) -> None:
+        super().reset(obs, infos)
+        self.nominal.reset(obs, infos)
+        orders = {int(t["order"]) for t in self.tasks.values()}
+        if len(orders) != 1:
+            raise ValueError(f"agents of mixed order {sorted(orders)} are not supported")
+        self.order = orders.pop()
+        self.dt = float(next(iter(self.tasks.values()))["dt"])
+        # The order-1 twin of the nominal policy gives a desired *velocity*
+        # (same rule, bounded by the velocity limit) for single-integrator methods.
+        vel_infos = {}
+        for a, spec in self.tasks.items():
+            vmax = self.velocity_bound(a)
+            vel_infos[a] = {"task": {**spec, "order": 1, "action_low": np.full(self.dim, -vmax),
+                                     "action_high": np.full(self.dim, vmax)}}
+        self._vel_nominal.reset(obs, vel_infos)
+        self.counts = Counter()
+        self._cache_key = None
+
+    def velocity_bound(self, agent: str) -> float:
+        """Speed limit per coordinate: the action bound for order 1 (the action
+        *is* the velocity); for order 2 the task has no velocity limit, so the
+        acceleration bound's number is used (override with ``v_max=``)."""
+        v_max = getattr(self, "v_max", None)
+        if self.tasks[agent]["order"] == 2 and v_max is not None:
+            return float(v_max)
+        return float(np.min(self.tasks[agent]["action_high"]))
+
+    # --- per step helpers -------------------------------------------------
+    def batch(self, obs: dict):
+        """``(agents, views, arrays)``: views of the stacked float64 batch and
+        cached per-agent spec arrays (rho, lo, hi, bound, social, vmax)."""
+        agents = list(obs)
+        X = np.stack([np.asarray(obs[a], dtype=np.float64) for a in agents])
+        views = self.layout.unpack(X)
+        key = tuple(agents)
+        if key != self._cache_key:
+            spec = [self.tasks[a] for a in agents]
+            self._arrays = {
+                "rho": np.array([s["body_radius"] for s in spec], float),
+                "lo": np.array([s["action_low"] for s in spec], float),
+                "hi": np.array([s["action_high"] for s in spec], float),
+                "social": np.array([s["social"] for s in spec], float),
+                "vmax": np.array([self.velocity_bound(a) for a in agents], float),
+                "index": np.array([s.get("index", k) for k, s in enumerate(spec)]),
+            }
+            self._arrays["bound"] = self._arrays["hi"].min(axis=1)
+            self._cache_key = key
+        return agents, views, self._arrays
+
+    def nominal_input(self, obs: dict, agents) -> np.ndarray:
+        """``û`` (B, d): NominalPolicy's command (velocity for order 1,
+        acceleration ``k_v (v_des - v)`` for order 2)."""
+        act = self.nominal.act(obs)
+        return np.stack([act[a] for a in agents]).astype(np.float64)
+
+    def nominal_velocity(self, obs: dict, agents) -> np.ndarray:
+        """Desired velocity (B, d): NominalPolicy's order-1 command."""
+        act = self._vel_nominal.act(obs)
+        return np.stack([act[a] for a in agents]).astype(np.float64)
+
+    def velocity_to_action(self, v_des: np.ndarray, views, arrays) -> np.ndarray:
+        """Order 1: the velocity itself. Order 2: ``a = k_v (v_des - v)``,
+        clipped to the acceleration box (the single-integrator methods'
+        wrapper; their guarantees then no longer hold exactly)."""
+        if self.order == 1:
+            return v_des
+        return np.clip(self.k_v * (v_des - views["vel"]), arrays["lo"], arrays["hi"])
+
+    def brake(self, views, arrays, rows) -> np.ndarray:
+        """Fallback command: stop (order 1: zero velocity; order 2: the
+        strongest braking acceleration ``clip(-k v)`` inside the box)."""
+        if self.order == 1:
+            return np.zeros((len(rows), self.dim))
+        k = 1.0 / max(self.dt, 1e-9)
+        return np.clip(-k * views["vel"][rows], arrays["lo"][rows], arrays["hi"][rows])
+
+    @staticmethod
+    def to_dict(agents, u: np.ndarray, arrays) -> dict:
+        u = np.clip(u, arrays["lo"], arrays["hi"]).astype(np.float32)
+        return {a: u[k] for k, a in enumerate(agents)}
+
+    def diagnostics(self) -> dict:
+        """Episode counters (steps, solves, fallbacks, violations)."""
+        return {**{k: 0 for k in self.COUNTERS}, **self.counts}
