@@ -13,6 +13,11 @@ _REGISTRY: dict[str, str] = {
     "random": "policies.basic:RandomPolicy",
     "nominal": "policies.basic:NominalPolicy",
     "stt": "policies.stt:STTPolicy",
+    "sbc": "policies.baselines.sbc:SBCPolicy",
+    "ra_cbf": "policies.baselines.ra_cbf:RACBFPolicy",
+    "wbvc": "policies.baselines.wbvc:WBVCPolicy",
+    "orca": "policies.baselines.orca:ORCAPolicy",
+    "ppo": "policies.ppo:PPOPolicy",
 }
 
 
