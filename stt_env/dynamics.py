@@ -13,8 +13,9 @@ from the env's RNG,
     f(x) = f_max * tanh(A x / L + a0)                         (bounded, Lipschitz)
     g(x) = g_min I + sigma(x) P + S,   sigma(x) = (1 + tanh(b.x / L + b0)) / 2 in (0, 1)
 
-with P = Q diag(p) Q^T positive semidefinite (p in [0, g_span]) and S skew-symmetric,
-so the symmetric part of g is g_min I + sigma(x) P and its smallest eigenvalue is
+with P = Q diag(p) Q^T positive semidefinite (p in [0, g_span]) and S = K - K^T
+skew-symmetric (K entries normal with std g_skew: the input direction is turned
+by up to a few tens of degrees), so the symmetric part of g is g_min I + sigma(x) P and its smallest eigenvalue is
 >= g_min for every state (Assumption 2, assum:pd). L is a length scale of the arena.
 
 The disturbance is a smooth function of continuous time (sums of sinusoids with
@@ -42,7 +43,8 @@ class Dynamics:
 
     def __init__(self, n: int, dim: int, order: int, kind: str = "nominal", *,
                  rng: np.random.Generator | None = None, g_min: float = 0.5,
-                 g_span: float = 1.0, f_max: float = 0.3, length_scale: float = 1.0):
+                 g_span: float = 1.0, g_skew: float = 0.15, f_max: float = 0.3,
+                 length_scale: float = 1.0):
         check_dynamics(kind, g_min)
         self.n, self.dim, self.order, self.kind = n, dim, order, kind
         self.g_min = float(g_min)
@@ -58,7 +60,7 @@ class Dynamics:
         q, _ = np.linalg.qr(rng.normal(size=(n, dim, dim)))
         p = rng.uniform(0.0, g_span, size=(n, dim))
         self.P = np.einsum("nij,nj,nkj->nik", q, p, q)
-        skew = rng.normal(scale=0.3, size=(n, dim, dim))
+        skew = rng.normal(scale=g_skew, size=(n, dim, dim))
         self.S = skew - np.swapaxes(skew, 1, 2)
         self.b = rng.normal(size=(n, sdim)) / np.sqrt(sdim)
         self.b0 = rng.uniform(-1.0, 1.0, size=n)

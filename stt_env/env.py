@@ -41,7 +41,8 @@ class NavEnv(ParallelEnv):
     substeps: physics sub-steps per env step.
     max_cycles: steps before truncation (default: the scenario horizon / dt).
     dynamics: ``"nominal"`` (f = 0, g = I) or ``"randomized"`` (unknown f, g per episode).
-    g_min, g_span, f_max: bounds of the randomized dynamics (Assumption 2).
+    g_min, g_span, g_skew, f_max: the randomized dynamics (see :mod:`stt_env.dynamics`;
+    g_min is the Assumption 2 bound).
     disturbance: w_max, bound on ||w_z(t)|| at every instant and stage.
     obs_neighbors, obs_obstacles: K and M token slots in the observation.
     reward_weights: dict overriding :data:`DEFAULT_REWARD_WEIGHTS`.
@@ -55,7 +56,7 @@ class NavEnv(ParallelEnv):
 
     def __init__(self, scenario: str = "swap_circle", dim: int = 2, *, dt: float = 0.02,
                  substeps: int = 1, max_cycles: int | None = None, dynamics: str = "nominal",
-                 g_min: float = 0.5, g_span: float = 1.0, f_max: float = 0.3,
+                 g_min: float = 0.5, g_span: float = 1.0, g_skew: float = 0.15, f_max: float = 0.3,
                  disturbance: float = 0.0, obs_neighbors: int | None = None,
                  obs_obstacles: int | None = None, reward_weights: dict | None = None,
                  comfort_distance: float = 0.5, terminate_on_collision: bool = False,
@@ -74,7 +75,7 @@ class NavEnv(ParallelEnv):
         self.dim = int(dim)
         self.dt, self.substeps = float(dt), int(substeps)
         self.dynamics_kind = dynamics
-        self.dynamics_params = dict(g_min=g_min, g_span=g_span, f_max=f_max)
+        self.dynamics_params = dict(g_min=g_min, g_span=g_span, g_skew=g_skew, f_max=f_max)
         self.w_max = float(disturbance)
         unknown = set(reward_weights or {}) - set(DEFAULT_REWARD_WEIGHTS)
         if unknown:

@@ -42,7 +42,7 @@ def _swap_circle(rng, n_agents=8, circle_radius=8.0, ball_radius=1.2):
     return dict(
         dim=2, start=start, target=-start, ball_radius=ball_radius,
         t_c=5.0 + np.arange(n), social=_paper_social(n), body_radius=0.3,
-        order=1, action_bound=6.0, obstacles=ObstacleSet.empty(2),
+        order=1, action_bound=10.0, obstacles=ObstacleSet.empty(2),
         horizon=float(5.0 + n - 1 + 3.0), sensing_range=3.0, bounds=None, walls=False,
     )
 
@@ -66,21 +66,17 @@ def _swap_cube(rng, cube_side=8.0, ball_radius=1.2):
 ARENA_SIZE = (2.72, 3.825)
 
 
-def _arena_obstacles(rng, radius=0.18, speed=0.12):
-    """Four moving obstacles (projector blobs) kept in the middle band of the arena,
-    away from the robots' start and target corners at all times."""
+def _arena_obstacles(rng, radius=0.18, speed=0.12, carousel_radius=0.8):
+    """Four moving obstacles (projector blobs) on a carousel about the arena centre:
+    one orbit, a quarter turn apart, so they never squeeze a tube between two of
+    them (surface gap 2 R sin(pi/4) - 2 r_o = 0.77 m > a tube diameter) and never
+    come near the robots' start and target corners. Random phase per episode."""
     w, h = ARENA_SIZE
-    band_lo, band_hi = np.array([0.0, 1.15]), np.array([w, h - 1.15])
-    specs = []
-    for _ in range(2):
-        p = rng.uniform(band_lo + radius, band_hi - radius)
-        heading = rng.uniform(0, 2 * np.pi)
-        v = speed * np.array([np.cos(heading), np.sin(heading)])
-        specs.append(dict(kind="linear", position=p, velocity=v, box=(band_lo, band_hi), radius=radius))
     centre = np.array([w / 2, h / 2])
-    for sign in (1.0, -1.0):
-        specs.append(dict(kind="orbit", centre=centre, orbit_radius=0.55, omega=sign * speed / 0.55,
-                          phase=rng.uniform(0, 2 * np.pi), radius=radius))
+    phase = rng.uniform(0, 2 * np.pi)
+    omega = speed / carousel_radius
+    specs = [dict(kind="orbit", centre=centre, orbit_radius=carousel_radius, omega=omega,
+                  phase=phase + j * np.pi / 2, radius=radius) for j in range(4)]
     return ObstacleSet.build(2, specs)
 
 

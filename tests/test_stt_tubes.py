@@ -281,7 +281,7 @@ def test_crossed_margin_still_pushes_outward_and_is_reported():
     centres = np.array([[-0.5, 0.0], [0.5, 0.0]])       # D = 1.0 < r_min,kl = 1.2
     geom = T.geometry(centres, T.Obstacles.empty(2, 2))
     phi = T.pairwise_shares(params.social, params.t_c, 0.0, params.b)
-    rep = T.repulsion_velocity(geom, params, phi)
+    rep = T.repulsion_velocity(geom, params, phi, params.target - centres)
     assert np.all(np.einsum("kd,kd->k", rep, geom.agent_unit[[0, 1], [1, 0]]) > 0)  # outward
     new, report = T.step_tubes(centres, 0.0, 0.02, params, T.Obstacles.empty(2, 2), substeps=2)
     assert report.violations >= 1 and report.min_agent_gap < 0
@@ -340,7 +340,7 @@ def test_vectorised_matches_reference(n, dim, slots, t, literal, seed):
     geom = T.geometry(centres, obstacles)
     assert np.allclose(T.tube_radii(geom, params, phi),
                        R.radii_reference(centres, t, params, obstacles), atol=1e-9, rtol=0)
-    fast = T.repulsion_velocity(geom, params, T.centre_shares(phi, t, params))
+    fast = T.repulsion_velocity(geom, params, T.centre_shares(phi, t, params), params.target - centres)
     slow = R.repulsion_reference(centres, t, params, obstacles)
     assert np.allclose(fast, slow, rtol=1e-9, atol=1e-9)
     new_fast, rep_fast = T.step_tubes(centres, t, 0.02, params, obstacles, substeps=3)

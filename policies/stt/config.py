@@ -41,6 +41,15 @@ class STTConfig:
     hold_after_arrival  arrived tubes stop avoiding agents (see TubeParams)
     gap_fraction  max fraction of a safety gap closed per sub-step (DESIGN §3.3)
     error_clip    delta: normalised errors clipped to 1 - delta (DESIGN §3.6)
+    tube_speed    cap on the avoidance part of dc/dt (m/s; TubeParams.max_avoid_speed).
+                  The paper assumes unbounded inputs; with an action box a tube
+                  faster than its robot cannot be tracked (DESIGN §3.6). None -> from each task's bound u_max: order 1
+                  0.8 u_max; order 2 sqrt(0.5 u_max r_min) (a speed change of
+                  twice the cap then costs a tracking error of at most r_min / 4).
+                  inf disables the cap (paper-literal eq. cen_dynamic).
+    velocity_cap  order 2: norm cap on the stage-1 reference r2 (m/s) fed to the
+                  velocity funnel (see control.stt_control). None -> 2 sqrt(u_max r_min),
+                  twice the tube's avoidance cap.
     """
 
     h1: Any = None
@@ -62,6 +71,8 @@ class STTConfig:
     hold_after_arrival: bool = True
     gap_fraction: float = 0.5
     error_clip: float = 1e-3
+    tube_speed: Any = None
+    velocity_cap: Any = None
 
     # ------------------------------------------------------------------
     def resolve(self, tasks: Sequence[Mapping[str, Any]]) -> "STTConfig":
@@ -98,7 +109,27 @@ class STTConfig:
             r_min=cfg.r_min, r_max=cfg.r_max, nu=cfg.nu, b=cfg.b,
             literal_sif=cfg.literal_sif, hold_after_arrival=cfg.hold_after_arrival,
             gap_fraction=cfg.gap_fraction,
+            max_avoid_speed=cfg.tube_speeds(tasks),
         )
+
+    def tube_speeds(self, tasks: Sequence[Mapping[str, Any]]) -> np.ndarray:
+        """Per-agent cap on the tube centre speed (see ``tube_speed``)."""
+        n = len(tasks)
+        if self.tube_speed is not None:
+            return np.broadcast_to(np.asarray(self.tube_speed, float), (n,)).copy()
+        u_max = np.array([float(np.min(np.abs(tk.get("action_high", np.inf)))) for tk in tasks])
+        order = np.array([int(tk.get("order", 1)) for tk in tasks])
+        r_min = np.broadcast_to(np.asarray(self.resolve(tasks).r_min, float), (n,))
+        return np.where(order == 1, 0.8 * u_max, np.sqrt(0.5 * u_max * r_min))
+
+    def velocity_caps(self, tasks: Sequence[Mapping[str, Any]]) -> np.ndarray:
+        """Per-agent norm cap on the order-2 velocity reference (see ``velocity_cap``)."""
+        n = len(tasks)
+        if self.velocity_cap is not None:
+            return np.broadcast_to(np.asarray(self.velocity_cap, float), (n,)).copy()
+        u_max = np.array([float(np.min(np.abs(tk.get("action_high", np.inf)))) for tk in tasks])
+        r_min = np.broadcast_to(np.asarray(self.resolve(tasks).r_min, float), (n,))
+        return 2.0 * np.sqrt(u_max * r_min)
 
     # ------------------------------------------------------------------
     # presets (paper section "Case Studies", DESIGN §5)
@@ -124,7 +155,7 @@ class STTConfig:
         b, kappa1, kappa2 and the velocity funnel p, q, mu.
         """
         return cls(h1=[0.07] + [0.06] * 7, h2=1.0, h3=1.0, hhat2=0.002, hhat3=0.002,
-                   r_min=0.6, r_max=0.9, b=0.5, kappa1=4.0, kappa2=0.5,
+                   r_min=0.6, r_max=0.9, b=0.5, kappa1=4.0, kappa2=3.0,
                    p=3.0, q=1.0, mu=0.5)
 
     @classmethod
@@ -164,7 +195,8 @@ class STTConfig:
           speeds with ||s - eta||/t_c, lengths with r_max.)
         * kappa1: at e = 1/2 stage 1 commands 1.5 v_goal inside r_min - rho.
         * order 2: q = max(v_goal, r_max/s), p = 3 q, mu = 0.5/s,
-          kappa2 = 0.1 a_max q (a_max = smallest action bound).
+          kappa2 = a_max q (a_max = smallest action bound): near e2 = 0 the
+          velocity loop then has gain ~8 a_max / q, fast against stage 1.
         """
         n = len(tasks)
         starts = np.array([np.asarray(tk["start"], float) for tk in tasks])
@@ -205,7 +237,7 @@ class STTConfig:
                                                 np.asarray(tk.get("action_high", [np.inf]), float)]))))
             for tk in tasks])
         q = np.maximum(v_goal, r_max)
-        kappa2 = np.where(np.isfinite(a_max), 0.1 * a_max * q, 1.0)
+        kappa2 = np.where(np.isfinite(a_max), a_max * q, 1.0)
         return cls(h1=h1, h2=h2, h3=h2, hhat2=hhat2, hhat3=hhat2, r_min=r_min, r_max=r_max,
                    nu=nu, b=0.5, kappa1=kappa1, kappa2=kappa2, p=3.0 * q, q=q, mu=0.5)
 

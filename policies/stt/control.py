@@ -101,13 +101,17 @@ def clip_into_box(u, low, high):
 
 
 def stt_control(order, y, x2, centre, radius, body_radius, t, dt, action_low, action_high,
-                kappa1, kappa2, p, q, mu, delta=1e-3) -> ControlResult:
+                kappa1, kappa2, p, q, mu, delta=1e-3, velocity_limit=None) -> ControlResult:
     """Control for all agents at once (eq. Control_ras, DESIGN §3.5-3.6).
 
     order (n,) in {1, 2}; y, x2, centre (n, d); radius, body_radius (n,);
     action_low/high (n, d); kappa1, kappa2 (n,); p, q (n, d) or (n,);
     mu (n,) or (n, d); t is the time since the funnels started.
     Order 1: action = velocity command r2.  Order 2: action = acceleration u.
+    ``velocity_limit`` (n,): order 2 only, the reference r2 is scaled to this
+    norm before stage 2. With a bounded acceleration, a stage-1 reference far
+    above what the robot can brake from winds the velocity loop up and the
+    output overshoots its tube; the paper (unbounded inputs) needs no limit.
     """
     order = np.asarray(order)
     y = np.asarray(y, float)
@@ -125,8 +129,15 @@ def stt_control(order, y, x2, centre, radius, body_radius, t, dt, action_low, ac
         return a[:, None] * np.ones(dim) if a.ndim == 1 else a
 
     gamma = velocity_funnel(t, per_coord(p), per_coord(q), per_coord(mu))
-    accel, e2, overshoot2 = stage2_control(x2, r2, gamma, np.asarray(kappa2, float), dt, delta)
-    accel_cmd, saturated_acc = clip_into_box(accel, action_low, action_high)
+    r2_order2 = r2
+    if velocity_limit is not None:
+        speed = np.sqrt(np.einsum("kd,kd->k", r2, r2))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            shrink = np.where(speed > velocity_limit, velocity_limit / speed, 1.0)
+        r2_order2 = r2 * shrink[:, None]
+    accel, e2, overshoot2 = stage2_control(x2, r2_order2, gamma, np.asarray(kappa2, float), dt,
+                                           delta)
+    accel_cmd, saturated_acc = scale_into_box(accel, action_low, action_high)
 
     second = order == 2
     action = np.where(second[:, None], accel_cmd, velocity_cmd)

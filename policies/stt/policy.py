@@ -224,6 +224,7 @@ class STTPolicy:
         p = np.maximum(p, 1.25 * np.abs(x2 - r2) + 1e-9)
         self.funnel_p = np.maximum(p, 1.01 * q)
         self.funnel_q = q
+        self.velocity_cap = cfg.velocity_caps(tasks)
         self.diagnostics = STTDiagnostics()
         self._centres_now = self.system.centres.copy()
         self._radii_now = radii
@@ -242,7 +243,7 @@ class STTPolicy:
         control = stt_control(self.order, y, x2, centres, radii, self.body_radius,
                               system.t - self.t_start, self.dt, self.action_low,
                               self.action_high, cfg.kappa1, cfg.kappa2, self.funnel_p,
-                              self.funnel_q, cfg.mu, cfg.error_clip)
+                              self.funnel_q, cfg.mu, cfg.error_clip, self.velocity_cap)
         report = system.step(self.dt, obstacles)                          # eq. cen_dynamic
         self._record(present, geom, radii, control, report)
         self._centres_now, self._radii_now = centres, radii

@@ -35,6 +35,7 @@ __all__ = [
     "tangential",
     "goal_step_exact",
     "repulsion_velocity",
+    "obstacle_slide_sign",
     "centre_velocity",
     "centre_shares",
     "limit_displacement",
@@ -104,6 +105,14 @@ class TubeParams:
     ``gap_floor`` positive floor used in the 1/gap^3 barriers so a crossed
     margin still pushes outward; ``max_step`` absolute displacement cap per
     sub-step (keeps a stiff barrier from teleporting the tube).
+    ``max_avoid_speed``: cap on the norm of the avoidance terms of eq.
+    cen_dynamic (everything but the goal term, direction kept), so that a robot
+    with bounded inputs can follow its tube (the paper assumes unbounded
+    inputs). Safety does not rest on the barriers' size but on the gap limiter
+    above, and the goal term keeps its exact prescribed-time flow. The price: a
+    capped barrier cannot beat a goal term that grows like 1/(t_c - t), so tubes
+    jammed near t_c stop at the margin instead of swerving (Assumption 3 at
+    t_c fails there; reported as capped steps and missed arrivals).
     """
 
     target: np.ndarray
@@ -123,6 +132,7 @@ class TubeParams:
     gap_fraction: float = 0.5
     gap_floor: np.ndarray | None = None
     max_step: np.ndarray | None = None
+    max_avoid_speed: np.ndarray | None = None
 
     def __post_init__(self):
         target = np.asarray(self.target, dtype=float)
@@ -136,6 +146,9 @@ class TubeParams:
         object.__setattr__(self, "gap_floor", np.broadcast_to(np.asarray(floor, float), (n,)).copy())
         cap = 0.5 * self.r_min if self.max_step is None else self.max_step
         object.__setattr__(self, "max_step", np.broadcast_to(np.asarray(cap, float), (n,)).copy())
+        speed = np.inf if self.max_avoid_speed is None else self.max_avoid_speed
+        object.__setattr__(self, "max_avoid_speed",
+                           np.broadcast_to(np.asarray(speed, float), (n,)).copy())
         if not 0.0 < self.gap_fraction < 1.0:
             raise ValueError("gap_fraction must lie in (0, 1) (DESIGN §3.3)")
 
@@ -380,12 +393,36 @@ def goal_step_exact(centres, t, dt, params: TubeParams):
     return params.target + (centres - params.target) * factor[:, None]
 
 
-def repulsion_velocity(geom: Geometry, params: TubeParams, phi, near=None):
+# An obstacle's tangential push keeps the +90 degree sense while the goal is not
+# clearly behind it, and turns to the other sense as the cosine between the two
+# goes from -SLIDE_TOL to -3 SLIDE_TOL (a continuous blend: no jump in dc/dt that
+# a robot could not follow). A dead-ahead obstacle keeps the +90 degree roundabout.
+SLIDE_TOL = 0.1
+
+
+def obstacle_slide_sign(v_obs, to_goal):
+    """Sense factor in [-1, 1] of the obstacle tangential terms v_j, (n, M).
+
+    The paper only asks m_j . v_j = 0 (eq. m_obs), so any sense keeps the
+    barrier argument of Theorem 1 (ii) (v_j adds nothing to dJ/dt). We slide
+    towards the goal: around a wall of balls, a fixed +90 degree sense can push a
+    tube along the wall away from the gap and trap it (narrow passage)."""
+    along = np.einsum("kmd,kd->km", v_obs, to_goal)
+    scale = np.sqrt(np.einsum("kmd,kmd->km", v_obs, v_obs)) * np.sqrt(
+        np.einsum("kd,kd->k", to_goal, to_goal))[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cos = np.where(scale > 0.0, along / scale, 0.0)
+    return np.clip(1.0 + (cos + SLIDE_TOL) / SLIDE_TOL, -1.0, 1.0)
+
+
+def repulsion_velocity(geom: Geometry, params: TubeParams, phi, to_goal, near=None):
     """Obstacle and agent terms of eq. cen_dynamic, shape (n, d).
 
     sum_j (h2 m_j + h3 v_j) alpha_j + sum_l (hhat2 m_kl + hhat3 v_kl) beta_kl phi_kl
     with alpha (eq. cen_dynamic's switch), m_j (eq. m_obs), beta (eq.
-    switch_agent), m_kl (eq. m_agent), v = tangential(m) (DESIGN §3.4).
+    switch_agent), m_kl (eq. m_agent), v = tangential(m) (DESIGN §3.4) for
+    agent pairs and tangential(m) with the sense of obstacle_slide_sign for
+    obstacles (``to_goal`` = eta - c, (n, d)).
     Barrier gaps are floored at gap_floor > 0 and m is built from the unit
     direction, so a crossed margin still pushes outward (DESIGN §3.3).
     """
@@ -399,8 +436,10 @@ def repulsion_velocity(geom: Geometry, params: TubeParams, phi, near=None):
     gap = np.maximum(np.where(near_obs, obs_gap, 1.0), floor[:, None])
     reach = np.maximum(geom.obs_dist, floor[:, None])
     m_obs = geom.obs_unit * (reach / gap**3)[..., None]                       # eq. m_obs
-    obs_term = (params.h2[:, None, None] * m_obs + params.h3[:, None, None] * tangential(m_obs))
-    velocity = np.einsum("kmd,km->kd", obs_term, alpha)
+    v_obs = tangential(m_obs)
+    v_obs = v_obs * obstacle_slide_sign(v_obs, to_goal)[..., None]
+    normal = np.einsum("kmd,km->kd", params.h2[:, None, None] * m_obs, alpha)
+    slide = np.einsum("kmd,km->kd", params.h3[:, None, None] * v_obs, alpha)
 
     # agents: beta_kl = 1/||c_k - c_l|| - 1/r_max,kl  (>= 0 inside N_a)
     r_max_kl = params.r_max[:, None] + params.r_max[None, :]
@@ -408,10 +447,10 @@ def repulsion_velocity(geom: Geometry, params: TubeParams, phi, near=None):
     beta = np.where(near_agents, 1.0 / dist - 1.0 / r_max_kl, 0.0)
     gap = np.maximum(np.where(near_agents, agent_gap, 1.0), floor[:, None])
     m_agent = geom.agent_unit * (dist / gap**3)[..., None]                    # eq. m_agent
-    agent_term = (params.hhat2[:, None, None] * m_agent
-                  + params.hhat3[:, None, None] * tangential(m_agent))
-    velocity += np.einsum("kld,kl->kd", agent_term, beta * phi)
-    return velocity
+    weight = beta * phi
+    normal += np.einsum("kld,kl->kd", params.hhat2[:, None, None] * m_agent, weight)
+    slide += np.einsum("kld,kl->kd", params.hhat3[:, None, None] * tangential(m_agent), weight)
+    return normal + slide
 
 
 def centre_shares(phi, t, params: TubeParams):
@@ -428,12 +467,20 @@ def centre_velocity(centres, t, params: TubeParams, obstacles: Obstacles):
     geom = geometry(centres, obstacles)
     phi = pairwise_shares(params.social, params.t_c, t, params.b, params.literal_sif)
     return goal_velocity(centres, t, params) + repulsion_velocity(
-        geom, params, centre_shares(phi, t, params))
+        geom, params, centre_shares(phi, t, params), params.target - np.asarray(centres, float))
 
 
 # --------------------------------------------------------------------------
 # discrete-time stepping (DESIGN §3.2, §3.3)
 # --------------------------------------------------------------------------
+def cap_speed(velocity, cap):
+    """Scale each row of ``velocity`` (n, d) down to norm <= cap (n,)."""
+    norm = np.sqrt(np.einsum("kd,kd->k", velocity, velocity))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(norm > cap, cap / norm, 1.0)
+    return velocity * scale[:, None]
+
+
 def limit_displacement(displacement, geom: Geometry, params: TubeParams):
     """Scale each agent's sub-step displacement so no safety gap can be crossed.
 
@@ -496,8 +543,9 @@ def step_tubes(centres, t: float, dt: float, params: TubeParams, obstacles: Obst
         min_obs_gap = min(min_obs_gap, float(obs_gap.min(initial=np.inf)))
         min_agent_gap = min(min_agent_gap, float(agent_gap.min(initial=np.inf)))
         phi = pairwise_shares(params.social, params.t_c, t_i, params.b, params.literal_sif)
-        pushed = centres + h * repulsion_velocity(geom, params, centre_shares(phi, t_i, params),
-                                                  near)
+        avoid = repulsion_velocity(geom, params, centre_shares(phi, t_i, params),
+                                   params.target - centres, near)
+        pushed = centres + h * cap_speed(avoid, params.max_avoid_speed)
         displacement = goal_step_exact(pushed, t_i, h, params) - centres
         displacement, capped_i = limit_displacement(displacement, geom, params)
         capped |= capped_i

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from .tubes import Obstacles, StepReport, TubeParams
+from .tubes import SLIDE_TOL, Obstacles, StepReport, TubeParams
 
 __all__ = ["shares_reference", "radii_reference", "repulsion_reference",
            "step_reference", "tangential_reference"]
@@ -122,7 +122,8 @@ def repulsion_reference(centres, t, params: TubeParams, obstacles: Obstacles):
     for k in range(n):
         c_k = centres[k]
         floor = params.gap_floor[k]
-        total = [0.0] * dim
+        normal = [0.0] * dim
+        slide = [0.0] * dim
         for j in range(obstacles.slots):
             if not obstacles.mask[k, j]:
                 continue
@@ -135,8 +136,15 @@ def repulsion_reference(centres, t, params: TubeParams, obstacles: Obstacles):
             u = _unit(c_k - o_j)
             m = [x * max(dist, floor) / gap**3 for x in u]                      # eq. m_obs
             v = tangential_reference(m)
+            # slide towards the goal (tubes.obstacle_slide_sign)
+            to_goal = params.target[k] - c_k
+            scale = _norm(np.array(v)) * _norm(to_goal)
+            cos = sum(v[i] * to_goal[i] for i in range(dim)) / scale if scale > 0 else 0.0
+            sense = min(max(1.0 + (cos + SLIDE_TOL) / SLIDE_TOL, -1.0), 1.0)
+            v = [sense * x for x in v]
             for i in range(dim):
-                total[i] += (params.h2[k] * m[i] + params.h3[k] * v[i]) * alpha
+                normal[i] += params.h2[k] * m[i] * alpha
+                slide[i] += params.h3[k] * v[i] * alpha
         for l in range(n):
             if l == k:
                 continue
@@ -153,8 +161,9 @@ def repulsion_reference(centres, t, params: TubeParams, obstacles: Obstacles):
             if params.hold_after_arrival and t >= params.t_c[k]:
                 share = 0.0                      # arrived tube holds eta (TubeParams)
             for i in range(dim):
-                total[i] += (params.hhat2[k] * m[i] + params.hhat3[k] * v[i]) * beta * share
-        out[k] = total
+                normal[i] += params.hhat2[k] * m[i] * beta * share
+                slide[i] += params.hhat3[k] * v[i] * beta * share
+        out[k] = [a + b for a, b in zip(normal, slide)]
     return out
 
 
@@ -182,8 +191,11 @@ def step_reference(centres, t, dt, params: TubeParams, obstacles: Obstacles, sub
         new = centres.copy()
         for k in range(n):
             c_k = centres[k]
+            push = repulsion[k]
+            if _norm(push) > params.max_avoid_speed[k]:      # TubeParams.max_avoid_speed
+                push = push * (params.max_avoid_speed[k] / _norm(push))
             # repulsion first, then the exact goal flow (lands on eta at t_c)
-            delta = _goal_reference(c_k + h * repulsion[k], t_i, h, k, params) - c_k
+            delta = _goal_reference(c_k + h * push, t_i, h, k, params) - c_k
             scale = 1.0
             for j in range(obstacles.slots):
                 if not obstacles.mask[k, j]:
