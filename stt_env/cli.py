@@ -75,8 +75,21 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--no-video", action="store_true")
     run.add_argument("--video-format", choices=("mp4", "gif"), default="mp4")
     run.add_argument("--fps", type=int, default=20)
+    cmp = sub.add_parser("compare", help="run the comparison study and write docs/results")
+    cmp.add_argument("--quick", action="store_true", help="CI-sized sweep (2D, n=5, 2 seeds)")
+    cmp.add_argument("--executor", choices=("serial", "process", "ray"), default="serial")
+    cmp.add_argument("--address", default=None, help="address of an existing Ray cluster")
+    cmp.add_argument("--workers", type=int, default=2, help="process/Ray workers")
+    cmp.add_argument("--methods", nargs="+", default=None)
+    cmp.add_argument("--seeds", type=int, default=None, help="number of seeds (default 25)")
+    cmp.add_argument("--out", default="docs/results")
+    cmp.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     try:
+        if args.command == "compare":
+            from .compare import compare_main
+
+            return compare_main(args)
         return _run(args)
     except ValueError as err:
         print(f"stt-env: error: {err}", file=sys.stderr)

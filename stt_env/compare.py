@@ -1,0 +1,394 @@
+"""Comparison harness: the paper's Part 2 protocol (Table 2 and the success-rate
+figure) and more, run in our envs, plus the Part 1 narrow passage.
+
+    stt-env compare [--quick] [--executor serial|process|ray] [--address ADDR]
+
+Methods run in the same env with the same sensing, dynamics and disturbance;
+tasks are ``random_swap`` in 2D and 3D for n in {5, 10, 20} with fixed seeds;
+conditions are nominal, bounded disturbance (one bound for every method,
+independent of dt), unknown dynamics (``dynamics="randomized"``) and both.
+Per episode we record the policy's compute time per step, strict TRAS success,
+the paper's weaker collision-free flag, arrival time relative to t_c, minimum
+clearances and deadlocks (collision-free but not all in their targets at the
+end of the horizon). Results go to JSON (plots can be redrawn without
+rerunning), a Markdown report and PNG plots.
+
+This module sits above both ``stt_env`` and ``policies`` (like the CLI); the
+env itself never imports policies.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import warnings
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+DISTURBANCE = 0.3  # w_max used in the disturbed conditions, for every method
+CONDITIONS = {
+    "nominal": {},
+    "disturbance": {"disturbance": DISTURBANCE},
+    "unknown_dynamics": {"dynamics": "randomized"},
+    "both": {"dynamics": "randomized", "disturbance": DISTURBANCE},
+}
+METHODS = ("stt", "sbc", "ra_cbf", "wbvc", "orca", "nominal")
+PAPER_TABLE2_MS = {  # paper Table 2 (MATLAB on the authors' machine), mean ms per step
+    ("stt", 2): {5: 0.06, 10: 0.18, 20: 0.86}, ("stt", 3): {5: 0.06, 10: 0.16, 20: 0.64},
+    ("ra_cbf", 2): {5: 14.7, 10: 75.24, 20: 352.35}, ("ra_cbf", 3): {5: 25.79, 10: 107.14, 20: 476.13},
+    ("wbvc", 2): {5: 0.09, 10: 0.37, 20: 2.09}, ("wbvc", 3): {5: 2.13, 10: 5.89, 20: 13.56},
+}
+SEED_BASE = 1000
+
+
+@dataclass(frozen=True)
+class Job:
+    method: str
+    dim: int
+    n: int
+    condition: str
+    seed: int
+
+
+@dataclass(frozen=True)
+class Plan:
+    methods: tuple[str, ...] = METHODS
+    dims: tuple[int, ...] = (2, 3)
+    ns: tuple[int, ...] = (5, 10, 20)
+    conditions: tuple[str, ...] = tuple(CONDITIONS)
+    seeds: tuple[int, ...] = tuple(range(SEED_BASE, SEED_BASE + 25))
+
+    @classmethod
+    def quick(cls) -> "Plan":
+        """A CI-sized sweep: 2D, n = 5, two seeds, nominal and disturbed."""
+        return cls(dims=(2,), ns=(5,), conditions=("nominal", "disturbance"),
+                   seeds=(SEED_BASE, SEED_BASE + 1))
+
+    def jobs(self) -> list[Job]:
+        return [Job(m, d, n, c, s) for d in self.dims for n in self.ns for c in self.conditions
+                for m in self.methods for s in self.seeds]
+
+
+def _make_env(job: Job):
+    from stt_env import nav2d_v0, nav3d_v0
+
+    mod = nav3d_v0 if job.dim == 3 else nav2d_v0
+    return mod.parallel_env(scenario="random_swap", n_agents=job.n, **CONDITIONS[job.condition])
+
+
+def run_job(job: Job) -> dict:
+    """One seeded episode of one method; a plain dict (JSON-ready)."""
+    from policies import make_policy
+
+    from .evaluation import run_episode
+
+    env = _make_env(job)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        policy = make_policy(job.method, env)
+        res = run_episode(env, policy, seed=job.seed, policy_name=job.method)
+    s = res.summary
+    reach, t_c = np.array(s["reach_time"], float), np.array(s["t_c"], float)
+    arrived = np.isfinite(reach)
+    final_in = np.linalg.norm(res.positions[-1] - env.unwrapped.task.target, axis=1) \
+        <= env.unwrapped.task.target_radius
+    ms = 1e3 * res.act_seconds
+    return {
+        **asdict(job),
+        "success": s["success"],
+        "collision_free": s["collision_free"],
+        "all_reached_by_tc": s["all_reached_by_tc"],
+        "deadlock": bool(s["collision_free"] and not final_in.all()),
+        "arrival_over_tc": float(np.mean(reach[arrived] / t_c[arrived])) if arrived.any() else None,
+        "fraction_arrived": float(arrived.mean()),
+        "min_clearance_agents": s["min_clearance_agents"],
+        "min_clearance_obstacles": s["min_clearance_obstacles"],
+        "act_ms_mean": float(ms.mean()),
+        "act_ms_std": float(ms.std()),
+        "steps": s["steps"],
+    }
+
+
+def _run_serial(jobs, progress):
+    return [run_job(j) for j in progress(jobs)]
+
+
+def _run_process(jobs, progress, workers):
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        return list(progress(pool.map(run_job, jobs, chunksize=4), total=len(jobs)))
+
+
+def _run_ray(jobs, progress, workers, address):
+    try:
+        import ray
+    except ImportError as err:
+        raise ValueError("--executor ray needs the 'ray' extra: pip install -e '.[ray]'") from err
+    started = not ray.is_initialized()
+    if started:
+        if address:
+            ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
+        else:
+            ray.init(num_cpus=workers, ignore_reinit_error=True, log_to_driver=False,
+                     include_dashboard=False)
+    try:
+        remote = ray.remote(run_job)
+        index = {remote.remote(j): i for i, j in enumerate(jobs)}
+        out: list[dict | None] = [None] * len(jobs)
+        pending = list(index)
+        with progress(total=len(jobs)) as bar:
+            while pending:
+                ready, pending = ray.wait(pending, num_returns=1)
+                for ref in ready:
+                    out[index[ref]] = ray.get(ref)
+                    bar.update(1)
+    finally:
+        if started:
+            ray.shutdown()
+    return out
+
+
+def _progress_factory(enabled: bool):
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        tqdm = None
+
+    class _Null:
+        def __init__(self, it=None, total=None):
+            self.it = it
+
+        def __iter__(self):
+            return iter(self.it)
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+        def update(self, k):
+            pass
+
+    def progress(it=None, total=None):
+        if enabled and tqdm is not None:
+            return tqdm(it, total=total, desc="episodes", unit="ep", smoothing=0.05)
+        return _Null(it, total)
+
+    return progress
+
+
+def run_plan(plan: Plan, executor: str = "serial", workers: int = 2, address: str | None = None,
+             progress: bool = True) -> list[dict]:
+    """Run every job of ``plan``; records come back in job order for every executor."""
+    jobs = plan.jobs()
+    bar = _progress_factory(progress)
+    if executor == "serial":
+        return _run_serial(jobs, bar)
+    if executor == "process":
+        return _run_process(jobs, bar, workers)
+    if executor == "ray":
+        return _run_ray(jobs, bar, workers, address)
+    raise ValueError(f"unknown executor {executor!r}; valid: serial, process, ray")
+
+
+# --- aggregation and report -------------------------------------------------
+def aggregate(records: list[dict]) -> list[dict]:
+    """One row per (method, dim, n, condition)."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in records:
+        groups.setdefault((r["method"], r["dim"], r["n"], r["condition"]), []).append(r)
+    rows = []
+    for (method, dim, n, cond), rs in sorted(groups.items()):
+        arrival = [r["arrival_over_tc"] for r in rs if r["arrival_over_tc"] is not None]
+        rows.append({
+            "method": method, "dim": dim, "n": n, "condition": cond, "runs": len(rs),
+            "success_rate": float(np.mean([r["success"] for r in rs])),
+            "collision_free_rate": float(np.mean([r["collision_free"] for r in rs])),
+            "deadlock_rate": float(np.mean([r["deadlock"] for r in rs])),
+            "arrival_over_tc": float(np.mean(arrival)) if arrival else None,
+            "min_clearance_agents": float(np.min([r["min_clearance_agents"] for r in rs])),
+            "act_ms_mean": float(np.mean([r["act_ms_mean"] for r in rs])),
+            "act_ms_std": float(np.std([r["act_ms_mean"] for r in rs])),
+        })
+    return rows
+
+
+def _fmt_pct(x):
+    return f"{100 * x:.0f} %"
+
+
+def write_report(records: list[dict], plan: Plan, out_dir: Path, wall_seconds: float,
+                 narrow: dict | None = None) -> Path:
+    rows = aggregate(records)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "comparison.json").write_text(json.dumps(
+        {"plan": asdict(plan), "records": records, "rows": rows, "narrow_passage": narrow,
+         "wall_seconds": wall_seconds}, indent=1))
+    _plots(rows, plan, out_dir)
+    lines = [
+        "# Comparison: STT against the baselines in the same env",
+        "",
+        "Regenerate with `stt-env compare` (this file, `comparison.json` and the PNGs);",
+        "`stt-env compare --quick` is the CI-sized version.",
+        "",
+        f"* Task: `random_swap`, {len(plan.seeds)} seeded runs per cell, seeds "
+        f"{plan.seeds[0]}–{plan.seeds[-1]}; dims {list(plan.dims)}; n in {list(plan.ns)}.",
+        f"* Conditions: {', '.join(plan.conditions)} (disturbance bound w_max = {DISTURBANCE}, "
+        "the same for every method, independent of dt).",
+        "* Success = no contact and every agent in its target from its t_c on (strict TRAS);"
+        " collision-free = the paper's weaker rate; deadlock = collision-free but not every"
+        " agent in its target at the end of the horizon.",
+        f"* Wall time of the sweep: {wall_seconds / 60:.1f} min.",
+        "",
+        "## Compute time per step (ms, mean ± std over runs, all agents; paper Table 2 in brackets)",
+        "",
+    ]
+    conds = [c for c in plan.conditions if c == "nominal"] or list(plan.conditions[:1])
+    header = "| method | " + " | ".join(f"{d}D n={n}" for d in plan.dims for n in plan.ns) + " |"
+    lines += [header, "|---|" + "---:|" * (len(plan.dims) * len(plan.ns))]
+    by = {(r["method"], r["dim"], r["n"], r["condition"]): r for r in rows}
+    for m in plan.methods:
+        cells = []
+        for d in plan.dims:
+            for n in plan.ns:
+                r = by.get((m, d, n, conds[0]))
+                paper = PAPER_TABLE2_MS.get((m, d), {}).get(n)
+                cell = "–" if r is None else f"{r['act_ms_mean']:.3f} ± {r['act_ms_std']:.3f}"
+                cells.append(cell + (f" [{paper}]" if paper is not None else ""))
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    for metric, title in (("success_rate", "Strict TRAS success rate"),
+                          ("collision_free_rate", "Collision-free rate (the paper's success rate)"),
+                          ("deadlock_rate", "Deadlock rate")):
+        lines += ["", f"## {title}", ""]
+        header = "| method | dim | n | " + " | ".join(plan.conditions) + " |"
+        lines += [header, "|---|---:|---:|" + "---:|" * len(plan.conditions)]
+        for m in plan.methods:
+            for d in plan.dims:
+                for n in plan.ns:
+                    vals = [by.get((m, d, n, c)) for c in plan.conditions]
+                    lines.append(f"| {m} | {d} | {n} | " + " | ".join(
+                        "–" if v is None else _fmt_pct(v[metric]) for v in vals) + " |")
+    lines += ["", "## Arrival time / t_c (mean over arrived agents) and min agent clearance (m)", ""]
+    lines += ["| method | dim | n | condition | arrival / t_c | min clearance |", "|---|---:|---:|---|---:|---:|"]
+    for r in rows:
+        arr = "–" if r["arrival_over_tc"] is None else f"{r['arrival_over_tc']:.2f}"
+        lines.append(f"| {r['method']} | {r['dim']} | {r['n']} | {r['condition']} | {arr} | "
+                     f"{r['min_clearance_agents']:.3f} |")
+    if narrow:
+        lines += ["", "## Narrow passage (paper Part 1)", "",
+                  "![narrow passage](narrow_passage.png)", "",
+                  "| method | success | collision-free | crossing times (s) | reach times (s) |",
+                  "|---|---|---|---|---|"]
+        for m, v in narrow.items():
+            lines.append(f"| {m} | {v['success']} | {v['collision_free']} | {v['crossing_times']} | "
+                         f"{v['reach_time']} |")
+    lines += ["", "![success rates](success_rates.png)", "", "![time per step](time_per_step.png)", ""]
+    path = out_dir / "comparison.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
+def _plots(rows: list[dict], plan: Plan, out_dir: Path) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    by = {(r["method"], r["dim"], r["n"], r["condition"]): r for r in rows}
+    fig = Figure(figsize=(4.0 * len(plan.dims) * len(plan.ns), 3.6), dpi=100)
+    FigureCanvasAgg(fig)
+    width = 0.8 / max(len(plan.methods), 1)
+    panels = [(d, n) for d in plan.dims for n in plan.ns]
+    for i, (d, n) in enumerate(panels):
+        ax = fig.add_subplot(1, len(panels), i + 1)
+        x = np.arange(len(plan.conditions))
+        for j, m in enumerate(plan.methods):
+            vals = [by.get((m, d, n, c), {}).get("success_rate", np.nan) for c in plan.conditions]
+            ax.bar(x + j * width, 100 * np.array(vals), width, label=m)
+        ax.set_xticks(x + 0.4 - width / 2, plan.conditions, rotation=20, fontsize=7)
+        ax.set_ylim(0, 105)
+        ax.set_title(f"{d}D, n = {n}: strict TRAS success (%)", fontsize=9)
+    fig.axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out_dir / "success_rates.png")
+
+    fig = Figure(figsize=(4.5 * len(plan.dims), 3.6), dpi=100)
+    FigureCanvasAgg(fig)
+    cond = plan.conditions[0]
+    for i, d in enumerate(plan.dims):
+        ax = fig.add_subplot(1, len(plan.dims), i + 1)
+        for m in plan.methods:
+            ys = [by.get((m, d, n, cond), {}).get("act_ms_mean", np.nan) for n in plan.ns]
+            ax.plot(plan.ns, ys, "o-", label=m)
+        ax.set_yscale("log")
+        ax.set_xlabel("agents n")
+        ax.set_ylabel("policy time per step (ms)")
+        ax.set_title(f"{d}D, {cond}", fontsize=9)
+    fig.axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out_dir / "time_per_step.png")
+
+
+def narrow_passage_study(out_dir: Path, methods=("sbc", "stt"), seed: int = 0) -> dict:
+    """Paper Part 1: SBC against STT through a gap that fits one robot."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from policies import make_policy
+    from stt_env import nav2d_v0
+
+    from .plotting import _draw, _limits  # noqa: PLC2701 - same package
+
+    out, results = {}, {}
+    for m in methods:
+        env = nav2d_v0.parallel_env(scenario="narrow_passage", social=[0.1, 0.9])
+        from .evaluation import run_episode
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            res = run_episode(env, make_policy(m, env), seed=seed, policy_name=m)
+        x = res.positions[:, :, 0]
+        crossed = np.sign(x) != np.sign(x[0])
+        cross = [float(res.times[np.argmax(crossed[:, k])]) if crossed[:, k].any() else None
+                 for k in range(x.shape[1])]
+        s = res.summary
+        out[m] = {"success": s["success"], "collision_free": s["collision_free"],
+                  "crossing_times": cross, "reach_time": [round(v, 2) if np.isfinite(v) else None
+                                                         for v in s["reach_time"]]}
+        results[m] = res
+    fig = Figure(figsize=(6.0 * len(methods), 3.4), dpi=100)
+    FigureCanvasAgg(fig)
+    for i, m in enumerate(methods):
+        ax = fig.add_subplot(1, len(methods), i + 1)
+        res = results[m]
+        _draw(ax, res, res.positions.shape[0] - 1, _limits(res))
+        ax.set_title(f"{m}: s = 0.1 (yellow) / 0.9 (blue)", fontsize=9)
+    fig.tight_layout()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_dir / "narrow_passage.png")
+    return out
+
+
+def compare_main(args) -> int:
+    plan = Plan.quick() if args.quick else Plan()
+    if args.methods:
+        plan = Plan(tuple(args.methods), plan.dims, plan.ns, plan.conditions, plan.seeds)
+    if args.seeds is not None:
+        plan = Plan(plan.methods, plan.dims, plan.ns, plan.conditions,
+                    tuple(range(SEED_BASE, SEED_BASE + args.seeds)))
+    print(f"seeds: {list(plan.seeds)}")
+    print(f"{len(plan.jobs())} episodes: methods {list(plan.methods)}, dims {list(plan.dims)}, "
+          f"n {list(plan.ns)}, conditions {list(plan.conditions)}; executor {args.executor}")
+    t0 = time.perf_counter()
+    records = run_plan(plan, args.executor, args.workers, args.address, progress=not args.no_progress)
+    narrow = None if args.quick else narrow_passage_study(Path(args.out))
+    wall = time.perf_counter() - t0
+    path = write_report(records, plan, Path(args.out), wall, narrow)
+    for r in aggregate(records):
+        print(f"{r['method']:>8} {r['dim']}D n={r['n']:<3} {r['condition']:<16} success "
+              f"{_fmt_pct(r['success_rate']):>5}  collision-free {_fmt_pct(r['collision_free_rate']):>5}  "
+              f"{r['act_ms_mean']:.3f} ms/step")
+    print(f"wrote {path}")
+    return 0

@@ -1,0 +1,55 @@
+"""Comparison harness: executors agree, reports are written."""
+
+import json
+
+import pytest
+
+from stt_env.compare import Plan, aggregate, run_plan, write_report
+
+TIMING = ("act_ms_mean", "act_ms_std")
+
+
+def _tiny():
+    return Plan(methods=("stt", "nominal"), dims=(2,), ns=(3,), conditions=("nominal", "disturbance"),
+                seeds=(1000, 1001))
+
+
+def _strip(records):
+    return [{k: v for k, v in r.items() if k not in TIMING} for r in records]
+
+
+def test_serial_and_process_pool_give_the_same_numbers():
+    plan = _tiny()
+    serial = run_plan(plan, "serial", progress=False)
+    pooled = run_plan(plan, "process", workers=2, progress=False)
+    assert len(serial) == len(plan.jobs()) == 8
+    assert _strip(serial) == _strip(pooled)
+    rows = {(r["method"], r["condition"]): r for r in aggregate(serial)}
+    assert rows[("stt", "nominal")]["success_rate"] == 1.0
+    assert rows[("nominal", "nominal")]["collision_free_rate"] == 0.0  # antipodal swap collides
+
+
+@pytest.mark.slow
+def test_ray_gives_the_same_numbers_as_serial():
+    pytest.importorskip("ray")
+    plan = Plan(methods=("stt", "nominal"), dims=(2,), ns=(3,), conditions=("nominal",), seeds=(1000,))
+    serial = run_plan(plan, "serial", progress=False)
+    remote = run_plan(plan, "ray", workers=2, progress=False)
+    assert _strip(serial) == _strip(remote)
+
+
+def test_report_files(tmp_path):
+    plan = Plan(methods=("nominal",), dims=(2,), ns=(3,), conditions=("nominal",), seeds=(1000,))
+    records = run_plan(plan, progress=False)
+    path = write_report(records, plan, tmp_path, wall_seconds=1.0)
+    text = path.read_text()
+    assert "Strict TRAS success rate" in text and "| nominal | 2 | 3 | 0 % |" in text
+    data = json.loads((tmp_path / "comparison.json").read_text())
+    assert data["records"] == records
+    assert (tmp_path / "success_rates.png").stat().st_size > 0
+    assert (tmp_path / "time_per_step.png").stat().st_size > 0
+
+
+def test_unknown_executor_is_rejected():
+    with pytest.raises(ValueError, match="executor"):
+        run_plan(_tiny(), "threads", progress=False)
