@@ -18,7 +18,7 @@ from pettingzoo import ParallelEnv
 from . import scenarios
 from .dynamics import Disturbance, Dynamics, check_disturbance, check_dynamics
 from .monitor import TRASMonitor
-from .sensing import ObsLayout, build_observations, pairwise_geometry
+from .sensing import ObsLayout, sense
 from .worlds import make_world
 
 DEFAULT_REWARD_WEIGHTS = {
@@ -148,7 +148,7 @@ class NavEnv(ParallelEnv):
         self.entered = np.zeros(n, dtype=bool)
         self.clipped_steps = np.zeros(n, dtype=np.int64)
         self.specs = [task.agent_spec(k, self.dt) for k in range(n)]
-        self._geom = pairwise_geometry(self.pos, task.body_radius, self.obstacle_pos, task.obstacles.radius)
+        self._geom = self._sense()
         self.monitor.observe_start(self.pos, self._geom)
         self._dist = np.linalg.norm(self.pos - task.target, axis=1)
         self.entered = self._dist <= task.target_radius
@@ -209,7 +209,7 @@ class NavEnv(ParallelEnv):
         self.steps += 1
         self.t = self.steps * self.dt  # no accumulated rounding
         self.obstacle_pos, self.obstacle_vel = task.obstacles.state(self.t)
-        self._geom = pairwise_geometry(self.pos, task.body_radius, self.obstacle_pos, task.obstacles.radius)
+        self._geom = self._sense()
         per_agent = self.monitor.record(self.t, self.pos, self._geom, self.world.contacts)
         rewards_arr, terms = self._rewards(per_agent)
         obs = self._observe()
@@ -242,12 +242,14 @@ class NavEnv(ParallelEnv):
             self.render()
         return {a: obs[a] for a in rewards}, rewards, terminations, truncations, infos
 
-    def _observe(self) -> dict:
+    def _sense(self):
         task = self.task
-        arr = build_observations(
-            self.obs_layout, self._geom, self.t, self.pos, self.x2, task.target, task.t_c,
-            task.social, self.obstacle_pos, self.obstacle_vel, task.obstacles.radius,
-            task.sensing_range)
+        return sense(self.obs_layout, self.t, self.pos, self.x2, task.target, task.t_c, task.social,
+                     task.body_radius, self.obstacle_pos, self.obstacle_vel, task.obstacles.radius,
+                     task.sensing_range)
+
+    def _observe(self) -> dict:
+        arr = self._geom.obs
         return {a: arr[self._index[a]] for a in self.agents}
 
     def _rewards(self, per_agent) -> tuple[np.ndarray, dict]:

@@ -10,7 +10,9 @@ agent, so one network can be shared across agents):
 
 ``rel`` is other minus self. A neighbour is sensed when its centre is within
 ``sensing_range`` of the agent's centre; an obstacle when its surface is
-(``||p - o|| - r_o <= sensing_range``). Empty slots are zero with mask 0.
+(``||p - o|| - r_o <= sensing_range``). Ties are broken by index. Empty slots
+are zero with mask 0. The observation builder is one numba kernel over a
+uniform-grid neighbour search (compiled on first use, cached on disk).
 """
 
 from __future__ import annotations
@@ -18,6 +20,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
+
+from .spatial import neighbours_within
 
 
 @dataclass(frozen=True)
@@ -76,81 +81,107 @@ class ObsLayout:
 
 @dataclass
 class Geometry:
-    """Pairwise quantities of one instant, computed once and shared by sensing,
-    monitoring and rewards."""
+    """Per-agent quantities of one instant, computed once and shared by sensing,
+    monitoring and rewards.
 
-    dist_aa: np.ndarray  # (n, n) centre distances, +inf on the diagonal
-    surf_ao: np.ndarray  # (n, m) ||p - o|| - r_o
-    clearance_aa: np.ndarray  # (n,) min_l ||p_k - p_l|| - rho_k - rho_l (+inf if alone)
-    clearance_ao: np.ndarray  # (n,) min_j ||p_k - o_j|| - r_o,j - rho_k (+inf if none)
+    Clearances (distance minus radii) are taken over the pairs within the
+    contact range ``max(sensing_range, 2 max rho)`` for agents and
+    ``sensing_range`` of the surface for obstacles; ``+inf`` when there is none
+    (no neighbour that close). Pairs are found with a uniform grid
+    (:mod:`stt_env.spatial`), so a step costs O(n x neighbours).
+    """
 
-
-def pairwise_geometry(pos, body_radius, obs_pos, obs_radius) -> Geometry:
-    n = pos.shape[0]
-    diff = pos[None, :, :] - pos[:, None, :]
-    dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
-    dist[np.diag_indices(n)] = np.inf
-    gap = dist - body_radius[:, None] - body_radius[None, :]
-    clear_aa = gap.min(axis=1) if n > 1 else np.full(n, np.inf)
-    if obs_pos.shape[0]:
-        od = obs_pos[None, :, :] - pos[:, None, :]
-        surf = np.sqrt(np.einsum("ijk,ijk->ij", od, od)) - obs_radius[None, :]
-        clear_ao = surf.min(axis=1) - body_radius
-    else:
-        surf = np.zeros((n, 0))
-        clear_ao = np.full(n, np.inf)
-    return Geometry(dist, surf, clear_aa, clear_ao)
+    clearance_aa: np.ndarray  # (n,) min_l ||p_k - p_l|| - rho_k - rho_l
+    clearance_ao: np.ndarray  # (n,) min_j ||p_k - o_j|| - r_o,j - rho_k
+    obs: np.ndarray  # (n, layout.size) float32 observation vectors
 
 
-def _nearest(dist: np.ndarray, count: int, sensing_range: float):
-    """Indices ``(n, count)`` of the ``count`` smallest entries per row, sorted
-    (ties by index), and the mask of those within range; slots beyond the row
-    length are masked."""
-    n, cols = dist.shape
-    take = min(count, cols)
-    if take == 0:
-        return np.zeros((n, count), dtype=np.int64), np.zeros((n, count), dtype=bool)
-    rows = np.arange(n)[:, None]
-    if take < cols and cols > 64:  # partial selection pays off only for long rows
-        part = np.argpartition(dist, take - 1, axis=1)[:, :take]
-        idx = part[rows, np.argsort(dist[rows, part], axis=1, kind="stable")]
-    else:
-        idx = np.argsort(dist, axis=1, kind="stable")[:, :take]
-    mask = dist[rows, idx] <= sensing_range
-    if take < count:
-        pad = count - take
-        idx = np.concatenate([idx, np.zeros((n, pad), dtype=idx.dtype)], axis=1)
-        mask = np.concatenate([mask, np.zeros((n, pad), dtype=bool)], axis=1)
-    return idx, mask
-
-
-def build_observations(layout: ObsLayout, geom: Geometry, t: float, pos, vel, target, t_c,
-                       social, obs_pos, obs_vel, obs_radius, sensing_range: float,
-                       out: np.ndarray | None = None) -> np.ndarray:
-    """All agents' observation vectors, ``(n, layout.size)`` float32."""
+@njit(cache=True)
+def _sense(pos, vel, target, time_to_go, social, rho, obs_pos, obs_vel, obs_radius,
+           sensing_range, contact_range, K, M, token, out, clear_aa, clear_ao):
     n, d = pos.shape
-    if out is None:
-        out = np.empty((n, layout.size), dtype=np.float32)
-    out[:, 0:d] = pos
-    out[:, d : 2 * d] = vel
-    out[:, 2 * d : 3 * d] = target - pos
-    out[:, 3 * d] = t_c - t
-    out[:, 3 * d + 1] = social
-    blocks = (
-        (layout.nbr_offset, layout.n_neighbors, geom.dist_aa, pos, vel, social),
-        (layout.obs_offset, layout.n_obstacles, geom.surf_ao, obs_pos, obs_vel, obs_radius),
-    )
-    for off, count, dist, other_pos, other_vel, scalar in blocks:
-        if count == 0:
-            continue
-        tok = out[:, off : off + count * layout.token_size].reshape(n, count, layout.token_size)
-        idx, mask = _nearest(dist, count, sensing_range)
-        if other_pos.shape[0] == 0:
-            tok[:] = 0.0
-            continue
-        m = mask[..., None]
-        tok[..., 0:d] = (other_pos[idx] - pos[:, None, :]) * m
-        tok[..., d : 2 * d] = (other_vel[idx] - vel[:, None, :]) * m
-        tok[..., 2 * d] = scalar[idx] * mask
-        tok[..., 2 * d + 1] = mask
-    return out
+    m = obs_pos.shape[0]
+    for i in range(n):
+        for a in range(d):
+            out[i, a] = pos[i, a]
+            out[i, d + a] = vel[i, a]
+            out[i, 2 * d + a] = target[i, a] - pos[i, a]
+        out[i, 3 * d] = time_to_go[i]
+        out[i, 3 * d + 1] = social[i]
+    own = 3 * d + 2
+    out[:, own:] = 0.0
+    # agents: CSR rows sorted by (distance, index); the row contains i itself
+    offsets, index, dist = neighbours_within(pos, pos, max(sensing_range, contact_range),
+                                             max(sensing_range, contact_range))
+    for i in range(n):
+        clear_aa[i] = np.inf
+        slot = 0
+        for s in range(offsets[i], offsets[i + 1]):
+            j = index[s]
+            if j == i:
+                continue
+            gap = dist[s] - rho[i] - rho[j]
+            if gap < clear_aa[i]:
+                clear_aa[i] = gap
+            if slot < K and dist[s] <= sensing_range:
+                base = own + slot * token
+                for a in range(d):
+                    out[i, base + a] = pos[j, a] - pos[i, a]
+                    out[i, base + d + a] = vel[j, a] - vel[i, a]
+                out[i, base + 2 * d] = social[j]
+                out[i, base + 2 * d + 1] = 1.0
+                slot += 1
+    # obstacles: sensed by surface distance ||p - o|| - r_o <= sensing_range
+    for i in range(n):
+        clear_ao[i] = np.inf
+    if m == 0:
+        return
+    r_max = obs_radius.max()
+    offsets, index, dist = neighbours_within(pos, obs_pos, sensing_range + r_max,
+                                             sensing_range + r_max)
+    surf = np.empty(offsets[n] - offsets[0])
+    for i in range(n):
+        lo, hi = offsets[i], offsets[i + 1]
+        for s in range(lo, hi):
+            surf[s] = dist[s] - obs_radius[index[s]]
+        # re-sort the short row by (surface distance, index)
+        for u in range(lo + 1, hi):
+            sv, iv = surf[u], index[u]
+            w = u - 1
+            while w >= lo and (surf[w] > sv or (surf[w] == sv and index[w] > iv)):
+                surf[w + 1] = surf[w]
+                index[w + 1] = index[w]
+                w -= 1
+            surf[w + 1] = sv
+            index[w + 1] = iv
+        slot = 0
+        for s in range(lo, hi):
+            if surf[s] > sensing_range:
+                break
+            j = index[s]
+            if surf[s] - rho[i] < clear_ao[i]:
+                clear_ao[i] = surf[s] - rho[i]
+            if slot < M:
+                base = own + K * token + slot * token
+                for a in range(d):
+                    out[i, base + a] = obs_pos[j, a] - pos[i, a]
+                    out[i, base + d + a] = obs_vel[j, a] - vel[i, a]
+                out[i, base + 2 * d] = obs_radius[j]
+                out[i, base + 2 * d + 1] = 1.0
+                slot += 1
+
+
+def sense(layout: ObsLayout, t: float, pos, vel, target, t_c, social, body_radius,
+          obs_pos, obs_vel, obs_radius, sensing_range: float) -> Geometry:
+    """Observations of all agents and their clearances, one compiled pass."""
+    n = pos.shape[0]
+    out = np.empty((n, layout.size), dtype=np.float32)
+    clear_aa, clear_ao = np.empty(n), np.empty(n)
+    contact_range = 2.0 * float(body_radius.max()) if n else 0.0
+    _sense(np.ascontiguousarray(pos, dtype=np.float64), np.ascontiguousarray(vel, dtype=np.float64),
+           target, np.asarray(t_c - t, dtype=np.float64), social, body_radius,
+           np.ascontiguousarray(obs_pos, dtype=np.float64),
+           np.ascontiguousarray(obs_vel, dtype=np.float64), obs_radius, float(sensing_range),
+           contact_range, layout.n_neighbors, layout.n_obstacles, layout.token_size, out,
+           clear_aa, clear_ao)
+    return Geometry(clear_aa, clear_ao, out)

@@ -19,6 +19,7 @@ import numpy as np
 import pymunk
 import pymunk.batch as batch
 
+from .spatial import neighbours_within
 from .task import Task
 
 AGENT, OBSTACLE, WALL = 1, 2, 3
@@ -148,15 +149,15 @@ class PointMass3DWorld:
         self.obstacle_radius = task.obstacles.radius.copy()
         self.bounds = task.bounds if task.walls else None
         self.contacts = ContactLog(self.n)
-        self._iu = np.triu_indices(self.n, 1)
-        self._contact_aa = (self.body_radius[:, None] + self.body_radius[None, :])[self._iu]
-        self._contact_ao = self.body_radius[:, None] + self.obstacle_radius[None, :]
+        rho_max = float(self.body_radius.max())
+        self._reach_aa = 2.0 * rho_max
+        self._reach_ao = rho_max + (float(self.obstacle_radius.max()) if self.m else 0.0)
 
     def reset(self, pos, obstacle_pos, obstacle_vel) -> None:
         pass
 
     def move(self, pos, vel, obstacle_pos, obstacle_vel, dt: float):
-        new = pos + dt * vel  # explicit position update with the sub-step velocity
+        new = np.ascontiguousarray(pos + dt * vel)  # position update with the sub-step velocity
         if self.bounds is not None:
             lo = self.bounds[0] + self.body_radius[:, None]
             hi = self.bounds[1] - self.body_radius[:, None]
@@ -165,16 +166,21 @@ class PointMass3DWorld:
                 for k in np.nonzero(out.any(axis=1))[0]:
                     self.contacts.agent_wall.add(int(k))
                 new = np.clip(new, lo, hi)
+        # Geometric contacts through the grid: only pairs closer than the largest
+        # possible contact distance are examined.
         if self.n > 1:
-            dist = np.linalg.norm(new[:, None, :] - new[None, :, :], axis=-1)[self._iu]
-            hit = np.nonzero(dist < self._contact_aa)[0]
-            for h in hit:
-                self.contacts.agent_agent.add((int(self._iu[0][h]), int(self._iu[1][h])))
+            offsets, index, dist = neighbours_within(new, new, self._reach_aa, self._reach_aa)
+            rows = np.repeat(np.arange(self.n), np.diff(offsets))
+            hit = (index > rows) & (dist < self.body_radius[rows] + self.body_radius[index])
+            for i, j in zip(rows[hit].tolist(), index[hit].tolist()):
+                self.contacts.agent_agent.add((i, j))
         if self.m:
-            obs_new = obstacle_pos + dt * obstacle_vel
-            dist = np.linalg.norm(new[:, None, :] - obs_new[None, :, :], axis=-1)
-            for i, j in np.argwhere(dist < self._contact_ao):
-                self.contacts.agent_obstacle.add((int(i), int(j)))
+            obs_new = np.ascontiguousarray(obstacle_pos + dt * obstacle_vel)
+            offsets, index, dist = neighbours_within(new, obs_new, self._reach_ao, self._reach_ao)
+            rows = np.repeat(np.arange(self.n), np.diff(offsets))
+            hit = dist < self.body_radius[rows] + self.obstacle_radius[index]
+            for i, j in zip(rows[hit].tolist(), index[hit].tolist()):
+                self.contacts.agent_obstacle.add((i, j))
         return new, (new - pos) / dt
 
 

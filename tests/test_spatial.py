@@ -1,0 +1,78 @@
+"""Grid neighbour search and the compiled observation builder against brute force."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from stt_env.sensing import ObsLayout, sense
+from stt_env.spatial import neighbours_within
+
+
+def _brute(queries, points, radius):
+    d = np.linalg.norm(queries[:, None] - points[None], axis=-1)
+    rows = []
+    for i in range(len(queries)):
+        js = np.nonzero(d[i] <= radius)[0]
+        order = np.lexsort((js, d[i, js]))
+        rows.append((js[order], d[i, js[order]]))
+    return rows
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 60), st.integers(0, 60), st.sampled_from([2, 3]), st.floats(0.1, 5.0),
+       st.floats(1.0, 500.0), st.integers(0, 2**31 - 1))
+def test_grid_matches_brute_force(nq, np_, dim, radius, spread, seed):
+    rng = np.random.default_rng(seed)
+    queries = rng.uniform(-spread, spread, (nq, dim))
+    points = rng.uniform(-spread, spread, (np_, dim))
+    offsets, index, dist = neighbours_within(queries, points, radius, radius)
+    for i, (js, ds) in enumerate(_brute(queries, points, radius)):
+        row = slice(offsets[i], offsets[i + 1])
+        assert index[row].tolist() == js.tolist()
+        assert np.allclose(dist[row], ds)
+
+
+def _reference_obs(layout, pos, vel, target, ttg, social, rho, opos, ovel, orad, rng_):
+    """Straightforward numpy version of the observation and clearances."""
+    n, d = pos.shape
+    out = np.zeros((n, layout.size))
+    out[:, :d], out[:, d:2 * d], out[:, 2 * d:3 * d] = pos, vel, target - pos
+    out[:, 3 * d], out[:, 3 * d + 1] = ttg, social
+    D = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
+    np.fill_diagonal(D, np.inf)
+    reach = max(rng_, 2 * rho.max())
+    gap = np.where(D <= reach, D - rho[:, None] - rho[None], np.inf)
+    clear_aa = gap.min(axis=1)
+    surf = np.linalg.norm(pos[:, None] - opos[None], axis=-1) - orad[None] if len(orad) else np.zeros((n, 0))
+    clear_ao = np.where(surf <= rng_, surf - rho[:, None], np.inf).min(axis=1, initial=np.inf)
+    T = layout.token_size
+    for i in range(n):
+        js = [j for j in np.lexsort((np.arange(n), D[i])) if D[i, j] <= rng_][: layout.n_neighbors]
+        for s, j in enumerate(js):
+            b = layout.nbr_offset + s * T
+            out[i, b:b + d], out[i, b + d:b + 2 * d] = pos[j] - pos[i], vel[j] - vel[i]
+            out[i, b + 2 * d], out[i, b + 2 * d + 1] = social[j], 1
+        if len(orad):
+            js = [j for j in np.lexsort((np.arange(len(orad)), surf[i])) if surf[i, j] <= rng_]
+            for s, j in enumerate(js[: layout.n_obstacles]):
+                b = layout.obs_offset + s * T
+                out[i, b:b + d], out[i, b + d:b + 2 * d] = opos[j] - pos[i], ovel[j] - vel[i]
+                out[i, b + 2 * d], out[i, b + 2 * d + 1] = orad[j], 1
+    return out.astype(np.float32), clear_aa, clear_ao
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("seed", range(5))
+def test_sense_matches_reference(dim, seed):
+    rng = np.random.default_rng(seed)
+    n, m = rng.integers(1, 40), rng.integers(0, 12)
+    layout = ObsLayout(dim, int(rng.integers(0, 6)), int(rng.integers(0, 5)))
+    pos, vel, target = (rng.uniform(-6, 6, (n, dim)) for _ in range(3))
+    social, rho = rng.uniform(0.1, 0.9, n), rng.uniform(0.1, 0.4, n)
+    t_c = rng.uniform(1, 10, n)
+    opos, ovel, orad = rng.uniform(-6, 6, (m, dim)), rng.uniform(-1, 1, (m, dim)), rng.uniform(0.2, 1.0, m)
+    geom = sense(layout, 0.5, pos, vel, target, t_c, social, rho, opos, ovel, orad, 2.5)
+    ref, caa, cao = _reference_obs(layout, pos, vel, target, t_c - 0.5, social, rho, opos, ovel, orad, 2.5)
+    assert np.allclose(geom.obs, ref, atol=1e-6)
+    assert np.allclose(geom.clearance_aa, caa) and np.allclose(geom.clearance_ao, cao)
