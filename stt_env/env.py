@@ -21,6 +21,8 @@ from .monitor import TRASMonitor
 from .sensing import ObsLayout, sense
 from .worlds import make_world
 
+TRAS_KEYS = ("collided", "in_target", "clearance_agents", "clearance_obstacles", "action_clipped", "t")
+
 DEFAULT_REWARD_WEIGHTS = {
     "progress": 1.0,  # per metre of distance to target gained this step
     "reach": 10.0,  # once, when the agent enters its target ball
@@ -217,30 +219,34 @@ class NavEnv(ParallelEnv):
         truncate = self.steps >= self.max_cycles
         collided = per_agent["collided"]
         done_now = collided & self.alive if self.terminate_on_collision else np.zeros_like(collided)
-        rewards, terminations, truncations, infos = {}, {}, {}, {}
-        # Transpose columns to per-agent rows once (C loops), then cheap dicts.
-        tras_keys = ("collided", "in_target", "clearance_agents", "clearance_obstacles", "action_clipped")
-        tras_rows = list(zip(collided.tolist(), per_agent["in_target"].tolist(),
-                             self._geom.clearance_aa.tolist(), self._geom.clearance_ao.tolist(),
-                             clipped.tolist()))
-        term_keys = tuple(terms)
-        term_rows = list(zip(*(np.asarray(v, dtype=float).tolist() for v in terms.values())))
-        reward_list, done_list = rewards_arr.tolist(), done_now.tolist()
+        # Columns become per-agent rows in C loops (zip), then one cheap dict each:
+        # the PettingZoo dicts are the per-agent Python work that remains.
+        live = [self._index[a] for a in self.agents]
         t = self.t
-        for a in self.agents:
-            k = self._index[a]
-            rewards[a] = reward_list[k]
-            terminations[a] = done_list[k]
-            truncations[a] = truncate
-            tras = dict(zip(tras_keys, tras_rows[k]))
-            tras["t"] = t
-            infos[a] = {"task": self.specs[k], "tras": tras,
-                        "reward_terms": dict(zip(term_keys, term_rows[k]))}
+        tras_rows = zip(collided[live].tolist(), per_agent["in_target"][live].tolist(),
+                        self._geom.clearance_aa[live].tolist(), self._geom.clearance_ao[live].tolist(),
+                        clipped[live].tolist(), [t] * len(live))
+        term_keys = tuple(terms)
+        term_rows = zip(*(np.broadcast_to(v, collided.shape)[live].astype(float).tolist()
+                          for v in terms.values()))
+        agents = self.agents
+        rewards = dict(zip(agents, rewards_arr[live].tolist()))
+        dones = done_now[live].tolist()
+        terminations = dict(zip(agents, dones))
+        truncations = dict.fromkeys(agents, truncate)
+        infos = {
+            a: {"task": self.specs[k], "tras": dict(zip(TRAS_KEYS, tras)),
+                "reward_terms": dict(zip(term_keys, term))}
+            for a, k, tras, term in zip(agents, live, tras_rows, term_rows)
+        }
         self.alive &= ~done_now
-        self.agents = [a for a in self.agents if not (terminations[a] or truncations[a])]
+        if truncate:
+            self.agents = []
+        elif any(dones):
+            self.agents = [a for a, done in zip(agents, dones) if not done]
         if self.render_mode == "human":
             self.render()
-        return {a: obs[a] for a in rewards}, rewards, terminations, truncations, infos
+        return obs, rewards, terminations, truncations, infos
 
     def _sense(self):
         task = self.task
@@ -250,6 +256,8 @@ class NavEnv(ParallelEnv):
 
     def _observe(self) -> dict:
         arr = self._geom.obs
+        if len(self.agents) == arr.shape[0]:
+            return dict(zip(self.agents, arr))  # row views, in agent order
         return {a: arr[self._index[a]] for a in self.agents}
 
     def _rewards(self, per_agent) -> tuple[np.ndarray, dict]:

@@ -110,43 +110,95 @@ def _narrow_passage(rng, gap=1.1, half_length=4.0, wall_radius=0.3, wall_extent=
     )
 
 
-def _random_points(rng, n, dim, side, min_sep, tries=200):
-    """n points in a cube of the given side with pairwise distance >= min_sep."""
+def _random_points(rng, n, dim, extent, min_sep, shape="cube"):
+    """n points with pairwise distance >= min_sep, uniform in a cube of side
+    ``extent`` or a ball of diameter ``extent``, by dart throwing on a grid
+    (cell min_sep / sqrt(dim): at most one point per cell, O(n) per point)."""
+    from .spatial import neighbours_within
+
     pts = np.empty((0, dim))
+    tries = 0
     while pts.shape[0] < n:
-        for _ in range(tries):
-            p = rng.uniform(-side / 2, side / 2, size=dim)
-            if pts.shape[0] == 0 or np.min(np.linalg.norm(pts - p, axis=1)) >= min_sep:
-                pts = np.vstack([pts, p])
+        batch = rng.uniform(-extent / 2, extent / 2, size=(max(64, 2 * (n - pts.shape[0])), dim))
+        if shape == "ball":
+            batch = batch[np.linalg.norm(batch, axis=1) <= extent / 2]
+        for p in batch:
+            if pts.shape[0] == n:
                 break
-        else:
-            raise ValueError(f"cannot place {n} agents {min_sep} m apart in a cube of side {side}; "
-                             "enlarge side_range")
+            offsets, _, _ = neighbours_within(p[None], pts, min_sep, min_sep) if pts.shape[0] else (
+                np.zeros(2, dtype=np.int64), None, None)
+            if offsets[1] == 0:
+                pts = np.vstack([pts, p])
+        tries += 1
+        if tries > 200:
+            raise ValueError(f"cannot place {n} agents {min_sep} m apart in a {shape} of size "
+                             f"{extent:.3g}; enlarge it")
     return pts
 
 
+def _pair_targets(rng, start):
+    """Targets that swap nearby agents pairwise (a 3-cycle takes an odd one out):
+    the crowd stays spread out, unlike an antipodal swap through one point."""
+    from .spatial import neighbours_within
+
+    n = start.shape[0]
+    order = rng.permutation(n)
+    partner = np.full(n, -1)
+    radius = 4.0 * np.median(np.sort(np.linalg.norm(start[:, None] - start[None], axis=-1), axis=1)[:, 1]) \
+        if n > 1 else 1.0
+    offsets, index, _ = neighbours_within(start, start, radius, radius)
+    for i in order:
+        if partner[i] >= 0:
+            continue
+        for j in index[offsets[i]:offsets[i + 1]]:
+            if j != i and partner[j] < 0:
+                partner[i], partner[j] = j, i
+                break
+    single = np.nonzero(partner < 0)[0]
+    target = start.copy()
+    paired = partner >= 0
+    target[paired] = start[partner[paired]]
+    for k in single:  # join a pair as a 3-cycle k -> a -> b -> k
+        d = np.linalg.norm(start[paired] - start[k], axis=1)
+        a = np.nonzero(paired)[0][np.argmin(d)]
+        b = partner[a]
+        target[k], target[a], target[b] = start[a], start[b], start[k]
+        paired[[a, b]] = False  # a pair used once
+    return target
+
+
 def _random_swap(rng, dim=2, n_agents=5, radius_range=None, side_range=None, ball_radius=0.5,
-                 speed=1.0, n_obstacles=0, obstacle_radius=0.4):
+                 speed=1.0, n_obstacles=0, obstacle_radius=0.4, layout="ring", swap="antipodal"):
     """Paper Part 2 protocol: agents start on a circle of random radius (2D) or at
     random points of a cube of random side (3D) and swap to the antipodal point.
-    Default prescribed time: common t_c = 2 * R / speed (at least 5 s); default
-    social indices uniform in [0.1, 0.9]; optional orbiting obstacles about the
-    centre, on orbits that never reach the start or target balls."""
+
+    For crowds: ``layout="disc"`` (2D) draws the starts uniformly in a disc whose
+    area grows with n (constant density), and ``swap="pairs"`` swaps nearby
+    agents pairwise instead of sending everyone through the centre.
+    Default prescribed time: common t_c = 2 * travel / speed (at least 5 s);
+    default social indices uniform in [0.1, 0.9]; optional orbiting obstacles
+    about the centre, on orbits that never reach the start or target balls."""
     n = int(n_agents)
+    if layout not in ("ring", "disc"):
+        raise ValueError(f"layout must be 'ring' or 'disc', got {layout!r}")
+    if swap not in ("antipodal", "pairs"):
+        raise ValueError(f"swap must be 'antipodal' or 'pairs', got {swap!r}")
     spacing = 2 * ball_radius + 0.6  # centre spacing that keeps balls apart
-    if dim == 2:
+    if dim == 2 and layout == "ring":
         lo = max(3.0, n * spacing / (2 * np.pi))
         rlo, rhi = radius_range if radius_range is not None else (lo, 1.5 * lo)
         R = rng.uniform(rlo, rhi)
         ang = 2 * np.pi * np.arange(n) / n + rng.uniform(0, 2 * np.pi)
         start = R * np.stack([np.cos(ang), np.sin(ang)], axis=1)
-        extent = R
+    elif dim == 2:
+        lo = max(3.0, 1.2 * spacing * np.sqrt(n))  # disc radius for ~1/3 packing
+        rlo, rhi = radius_range if radius_range is not None else (lo, 1.5 * lo)
+        start = _random_points(rng, n, dim, 2 * rng.uniform(rlo, rhi), spacing, shape="ball")
     else:
         lo = max(6.0, 1.8 * spacing * n ** (1 / 3))
         slo, shi = side_range if side_range is not None else (lo, 1.5 * lo)
-        side = rng.uniform(slo, shi)
-        start = _random_points(rng, n, dim, side, spacing)
-        extent = np.linalg.norm(start, axis=1).max()
+        start = _random_points(rng, n, dim, rng.uniform(slo, shi), spacing)
+    target = -start if swap == "antipodal" else _pair_targets(rng, start)
     specs = []
     for _ in range(int(n_obstacles)):
         # Orbits strictly inside the inner ring of starts/targets, with clearance.
@@ -161,12 +213,57 @@ def _random_swap(rng, dim=2, n_agents=5, radius_range=None, side_range=None, bal
             q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
             spec.update(e1=q[:, 0], e2=q[:, 1])
         specs.append(spec)
-    t_c = max(5.0, 2.0 * extent / speed)
+    travel = np.linalg.norm(target - start, axis=1).max() / 2.0
+    t_c = max(5.0, 2.0 * travel / speed)
     return dict(
-        dim=dim, start=start, target=-start, ball_radius=ball_radius, t_c=t_c,
+        dim=dim, start=start, target=target, ball_radius=ball_radius, t_c=t_c,
         social=rng.uniform(0.1, 0.9, size=n), body_radius=0.15, order=1 if dim == 2 else 2,
         action_bound=3.0 * speed, obstacles=ObstacleSet.build(dim, specs),
         horizon=t_c + 3.0, sensing_range=2.5 * ball_radius + 1.0, bounds=None, walls=False,
+    )
+
+
+def _crowd(rng, dim=2, n_agents=40, n_obstacles=120, field=40.0, ball_radius=0.5,
+           obstacle_radius=0.3, obstacle_speed=0.3, speed=1.0):
+    """Two streams of agents cross a field through many moving obstacles.
+
+    Half the agents start on the left edge and go to the right edge, half the
+    other way; ``n_obstacles`` balls bounce at ``obstacle_speed`` inside the
+    middle band, which never reaches the start and target strips."""
+    n = int(n_agents)
+    spacing = 2 * ball_radius + 0.6
+    lanes = int(field // spacing)
+    per_side = (n + 1) // 2
+    rows = int(np.ceil(per_side / lanes ** (dim - 1)))  # ranks of agents in each strip
+    strip = rows * spacing + 1.0
+    if strip > field / 4:
+        raise ValueError(f"{n} agents do not fit the field's edges; enlarge field")
+    cells = np.array(list(np.ndindex(*([rows] + [lanes] * (dim - 1)))), float)
+    cells = cells[rng.permutation(len(cells))[:per_side]]
+    lateral = (cells[:, 1:] + 0.5) * spacing - lanes * spacing / 2
+    depth = field / 2 - 0.5 - (cells[:, 0] + 0.5) * spacing
+    start = np.zeros((n, dim))
+    left, right = np.arange(0, n, 2), np.arange(1, n, 2)
+    start[left, 0], start[left, 1:] = -depth[: len(left)], lateral[: len(left)]
+    start[right, 0], start[right, 1:] = depth[: len(right)], lateral[: len(right)]
+    target = start.copy()
+    target[:, 0] = -start[:, 0]
+    band = field / 2 - strip - ball_radius - obstacle_radius - 0.5
+    lo = np.full(dim, -field / 2)
+    hi = np.full(dim, field / 2)
+    lo[0], hi[0] = -band, band
+    specs = []
+    for _ in range(int(n_obstacles)):
+        heading = rng.normal(size=dim)
+        specs.append(dict(kind="linear", position=rng.uniform(lo + obstacle_radius, hi - obstacle_radius),
+                          velocity=obstacle_speed * heading / np.linalg.norm(heading),
+                          box=(lo, hi), radius=obstacle_radius))
+    t_c = max(5.0, 1.5 * field / speed)
+    return dict(
+        dim=dim, start=start, target=target, ball_radius=ball_radius, t_c=t_c,
+        social=rng.uniform(0.1, 0.9, size=n), body_radius=0.15, order=1 if dim == 2 else 2,
+        action_bound=3.0 * speed, obstacles=ObstacleSet.build(dim, specs), horizon=t_c + 3.0,
+        sensing_range=2.5 * ball_radius + 1.0, bounds=None, walls=False,
     )
 
 
@@ -176,6 +273,7 @@ _BUILDERS = {
     "arena": (_arena, (2,)),
     "narrow_passage": (_narrow_passage, (2,)),
     "random_swap": (_random_swap, (2, 3)),
+    "crowd": (_crowd, (2, 3)),
 }
 
 

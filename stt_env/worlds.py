@@ -62,6 +62,10 @@ class Pymunk2DWorld:
         self.n, self.m = task.n_agents, task.obstacles.m
         self.space = pymunk.Space()
         self.space.gravity = (0.0, 0.0)
+        # No cached arbiters between steps: with persistence, the order in which
+        # chipmunk solves simultaneous contacts depends on memory addresses and a
+        # run is not bit-reproducible across processes (pymunk issue #181).
+        self.space.collision_persistence = 0
         self.contacts = ContactLog(self.n)
         self.agent_bodies: list[pymunk.Body] = []
         for k in range(self.n):

@@ -295,3 +295,28 @@ def test_either_order_in_either_world(mod, name, order):
         assert np.allclose(base.x2, 1.0)
     else:  # acceleration input: speed grows as a * t
         assert np.allclose(base.x2, 1.0 * base.t)
+
+
+_TRACE = """
+import hashlib, numpy as np
+from stt_env import nav2d_v0
+env = nav2d_v0.parallel_env(scenario="arena", max_cycles=600, dynamics="randomized", disturbance=0.3)
+obs, _ = env.reset(seed=123)
+rng = np.random.default_rng(7)
+h = hashlib.sha256()
+while env.agents:
+    obs, *_ = env.step({a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents})
+    h.update(np.stack([obs[a] for a in env.possible_agents]).tobytes())
+print(h.hexdigest())
+"""
+
+
+def test_runs_are_bit_identical_across_processes():
+    """Memory layout differs between processes; contacts (random actions hit the
+    arena walls and obstacles) must not make the physics depend on it."""
+    import subprocess
+    import sys
+
+    digests = {subprocess.run([sys.executable, "-c", _TRACE], capture_output=True, text=True,
+                              check=True).stdout.strip() for _ in range(3)}
+    assert len(digests) == 1
