@@ -307,7 +307,7 @@ h = hashlib.sha256()
 while env.agents:
     obs, *_ = env.step({a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents})
     h.update(np.stack([obs[a] for a in env.possible_agents]).tobytes())
-print(h.hexdigest())
+print(h.hexdigest(), len(env.unwrapped.monitor.contact_pairs))
 """
 
 
@@ -317,6 +317,8 @@ def test_runs_are_bit_identical_across_processes():
     import subprocess
     import sys
 
-    digests = {subprocess.run([sys.executable, "-c", _TRACE], capture_output=True, text=True,
-                              check=True).stdout.strip() for _ in range(3)}
-    assert len(digests) == 1
+    outputs = {tuple(subprocess.run([sys.executable, "-c", _TRACE], capture_output=True, text=True,
+                              check=True).stdout.split()) for _ in range(3)}
+    assert len(outputs) == 1
+    digest, contacts = outputs.pop()
+    assert int(contacts) > 0  # the trace does exercise contacts
