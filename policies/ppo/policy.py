@@ -1,0 +1,86 @@
+"""``make_policy("ppo", env)``: the shipped (or any saved) SB3 PPO checkpoint as a policy.
+
+The checkpoint ``<name>.zip`` comes with ``<name>.json``, the training config
+written by ``train/train_ppo.py``; the policy reads from it how actions were
+scaled and how often the policy decided (``action_repeat``), and holds each
+action that many env steps by default, as in training.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch as th
+from stable_baselines3 import PPO
+
+from ..base import TaskPolicy
+
+CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
+DEFAULT_CHECKPOINT = CHECKPOINT_DIR / "ppo_random_swap_2d_n5.zip"
+
+
+def load_config(path: str | Path) -> dict:
+    """The training config saved next to checkpoint ``path`` (``{}`` when absent)."""
+    cfg = Path(path).with_suffix(".json")
+    return json.loads(cfg.read_text()) if cfg.exists() else {}
+
+
+class PPOPolicy(TaskPolicy):
+    """Parameter-shared PPO actor: one batched forward pass for all live agents.
+
+    path: a ``.zip`` saved by SB3 (default: the shipped random_swap 2D n=5 checkpoint).
+    model: an in-memory ``PPO`` model instead of a path (used during training).
+    deterministic: mean action (default) or a sample.
+    action_repeat: env steps each decision is held (default: the training value).
+    """
+
+    def __init__(self, env, path: str | Path | None = None, model: PPO | None = None,
+                 device: str = "cpu", deterministic: bool = True, action_repeat: int | None = None,
+                 normalize_actions: bool | None = None):
+        super().__init__(env)
+        config: dict = {}
+        if model is None:
+            path = Path(path) if path is not None else DEFAULT_CHECKPOINT
+            if path.suffix != ".zip":
+                path = path.with_suffix(".zip")
+            if not path.exists():
+                raise ValueError(f"no PPO checkpoint at {path}")
+            config = load_config(path)
+            model = PPO.load(path, device=device)
+        self.model, self.path, self.config = model, path, config
+        size = self.layout.size
+        if tuple(model.observation_space.shape) != (size,):
+            raise ValueError(f"checkpoint expects observations of size {model.observation_space.shape}, "
+                             f"env gives {size} ({self.layout}); train one for this layout")
+        fx = getattr(model.policy, "features_extractor", None)
+        for attr in ("dim", "n_neighbors", "n_obstacles"):
+            if fx is not None and hasattr(fx, attr) and getattr(fx, attr) != getattr(self.layout, attr):
+                raise ValueError(f"checkpoint layout {attr}={getattr(fx, attr)} != env layout "
+                                 f"{getattr(self.layout, attr)}")
+        self.deterministic = bool(deterministic)
+        self.action_repeat = int(action_repeat or config.get("action_repeat", 1))
+        self.normalize_actions = bool(config.get("normalize_actions", True)
+                                      if normalize_actions is None else normalize_actions)
+        base = env.unwrapped
+        self._high = {a: np.asarray(base.action_space(a).high, np.float64) for a in self.agents}
+        self._count, self._held = 0, {}
+
+    def reset(self, obs: dict, infos: dict) -> None:
+        super().reset(obs, infos)
+        self._count, self._held = 0, {}
+
+    def act(self, obs: dict) -> dict:
+        agents = list(obs)
+        if self._count % self.action_repeat == 0 or any(a not in self._held for a in agents):
+            batch = np.stack([np.asarray(obs[a], np.float32) for a in agents])
+            with th.no_grad():
+                raw, _ = self.model.predict(batch, deterministic=self.deterministic)
+            raw = np.asarray(raw, np.float64).reshape(len(agents), -1)
+            for a, r in zip(agents, raw):
+                high = self._high[a]
+                u = np.clip(r, -1.0, 1.0) * high if self.normalize_actions else r
+                self._held[a] = np.clip(u, -high, high).astype(np.float32)
+        self._count += 1
+        return {a: self._held[a].copy() for a in agents}

@@ -1,0 +1,62 @@
+"""A tiny end-to-end run of train/train_ppo.py: trains, evaluates on held-out
+seeds with the monitor, saves model + config + learning curve; the result loads
+through make_policy("ppo", env, path=...)."""
+
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("torch")
+pytest.importorskip("stable_baselines3")
+
+
+def test_tiny_training_run_end_to_end(tmp_path):
+    from policies import make_policy
+    from stt_env import nav2d_v0
+    from train.train_ppo import main
+
+    rec = main(["--scenario", "random_swap", "--n-agents", "3", "--dim", "2", "--timesteps", "2400",
+                "--seed", "1", "--out", str(tmp_path), "--n-envs", "2", "--n-steps", "200",
+                "--batch-size", "300", "--n-epochs", "1", "--embed-dim", "16", "--net-arch", "16",
+                "--eval-every", "1200", "--eval-seeds", "900", "--env-kw", "max_cycles=100",
+                "--no-progress"])
+    name = "ppo_random_swap_2d_n3"
+    for suffix in (".zip", "_final.zip", "_best.zip", ".json", "_curve.csv", "_curve.png"):
+        assert (tmp_path / f"{name}{suffix}").exists(), suffix
+    cfg = json.loads((tmp_path / f"{name}.json").read_text())
+    assert cfg["timesteps_done"] >= 2400 and cfg["seed"] == 1
+    assert cfg["env_kwargs"]["reward_weights"]["proximity"] > 0
+    assert cfg["obs_layout"]["n_neighbors"] == 2 and cfg["versions"]["torch"]
+    assert set(cfg["final_eval"]) >= {"success", "collision_free", "reached_by_tc"}
+    lines = (tmp_path / f"{name}_curve.csv").read_text().splitlines()
+    assert lines[0].startswith("timesteps,wall_s,ep_return_mean") and "eval_collision_free" in lines[0]
+    assert len(lines) >= 3
+    assert rec["timesteps_done"] == cfg["timesteps_done"]
+
+    env = nav2d_v0.parallel_env(scenario="random_swap", n_agents=3, max_cycles=30)
+    pol = make_policy("ppo", env, path=tmp_path / f"{name}.zip")
+    assert pol.action_repeat == cfg["action_repeat"]
+    obs, infos = env.reset(seed=5)
+    pol.reset(obs, infos)
+    while env.agents:
+        acts = pol.act(obs)
+        for a, u in acts.items():
+            hi = env.action_space(a).high
+            assert u.shape == (2,) and np.all(np.abs(u) <= hi + 1e-6)
+        obs, *_ = env.step(acts)
+
+
+def test_checkpoint_layout_mismatch_is_an_error(tmp_path):
+    from policies import make_policy
+    from policies.ppo import DEFAULT_CHECKPOINT
+    from stt_env import nav2d_v0
+
+    if not DEFAULT_CHECKPOINT.exists():
+        pytest.skip("no shipped checkpoint")
+    env = nav2d_v0.parallel_env(scenario="random_swap", n_agents=8)  # K = 6 neighbour slots, not 4
+    with pytest.raises(ValueError, match="checkpoint"):
+        make_policy("ppo", env)
+    with pytest.raises(ValueError, match="no PPO checkpoint"):
+        make_policy("ppo", nav2d_v0.parallel_env(scenario="random_swap", n_agents=5),
+                    path=tmp_path / "missing.zip")

@@ -1,0 +1,148 @@
+"""Compare policies on the same seeds with the TRAS monitor (side by side).
+
+    python -m train.eval_ppo --policies nominal,stt,ppo --seeds 1000-1019 --out docs/ppo
+
+Prints a markdown table (success rate, collision-free rate, mean arrival time
+vs t_c, agents reached by t_c, policy time per step) and writes
+``eval_<scenario>.json``, ``eval_<scenario>.png`` (per-seed outcomes) and a
+snapshot figure of one seed per policy. ``--policy-kw ppo:path=...`` passes
+keywords to a policy's constructor.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from train.train_ppo import _kv, _parse_seeds
+
+
+def evaluate_policy(name: str, env_fn, seeds: list[int], **policy_kw) -> dict:
+    from policies import make_policy
+    from stt_env.evaluation import run_episode
+
+    env = env_fn()
+    pol = make_policy(name, env, **policy_kw)
+    per_seed, act_ms = [], []
+    for s in seeds:
+        res = run_episode(env, pol, seed=int(s), policy_name=name)
+        summ = res.summary
+        reach = np.asarray(summ["reach_time"], float)
+        t_c = np.asarray(summ["t_c"], float)
+        per_seed.append({
+            "seed": int(s), "success": bool(summ["success"]), "collision_free": bool(summ["collision_free"]),
+            "reached_by_tc": float(np.mean(summ["reached_by_tc"])),
+            "arrived": float(np.isfinite(reach).mean()),
+            "reach_time_mean": float(reach[np.isfinite(reach)].mean()) if np.isfinite(reach).any() else None,
+            "t_c_mean": float(t_c.mean()),
+            "min_clearance_agents": float(summ["min_clearance_agents"]),
+            "n_contact_pairs": int(summ["n_contact_pairs"]),
+        })
+        act_ms.append(1e3 * res.act_seconds.mean())
+    arr = [r for r in per_seed if r["reach_time_mean"] is not None]
+    return {
+        "policy": name, "n": len(seeds), "seeds": [int(s) for s in seeds],
+        "success_rate": float(np.mean([r["success"] for r in per_seed])),
+        "collision_free_rate": float(np.mean([r["collision_free"] for r in per_seed])),
+        "agents_reached_by_tc": float(np.mean([r["reached_by_tc"] for r in per_seed])),
+        "agents_arrived": float(np.mean([r["arrived"] for r in per_seed])),
+        "reach_time_mean": float(np.mean([r["reach_time_mean"] for r in arr])) if arr else None,
+        "t_c_mean": float(np.mean([r["t_c_mean"] for r in per_seed])),
+        "min_clearance_agents_median": float(np.median([r["min_clearance_agents"] for r in per_seed])),
+        "act_ms_mean": float(np.mean(act_ms)),
+        "per_seed": per_seed,
+    }
+
+
+def table(rows: list[dict]) -> str:
+    head = ("| policy | success | collision-free | agents reached by t_c | mean arrival time (arrived agents) "
+            "| mean t_c | median min agent clearance | act ms/step |\n|---|---|---|---|---|---|---|---|")
+    lines = [head]
+    for r in rows:
+        rt = f"{r['reach_time_mean']:.2f} s" if r["reach_time_mean"] is not None else "–"
+        lines.append(f"| {r['policy']} | {r['success_rate']:.2f} | {r['collision_free_rate']:.2f} | "
+                     f"{r['agents_reached_by_tc']:.2f} | {rt} ({r['agents_arrived']:.0%} arrived) | "
+                     f"{r['t_c_mean']:.2f} s | {r['min_clearance_agents_median']:.3f} m | "
+                     f"{r['act_ms_mean']:.2f} |")
+    return "\n".join(lines)
+
+
+def _figure(rows: list[dict], path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    names = [r["policy"] for r in rows]
+    x = np.arange(len(rows))
+    w = 0.27
+    for i, (key, lab) in enumerate((("success_rate", "success"), ("collision_free_rate", "collision-free"),
+                                    ("agents_reached_by_tc", "agents reached by t_c"))):
+        axes[0].bar(x + (i - 1) * w, [r[key] for r in rows], w, label=lab)
+    axes[0].set(xticks=x, xticklabels=names, ylim=(0, 1.05), ylabel="rate", title="rates over seeds")
+    axes[0].legend(fontsize=8)
+    for r in rows:
+        diff = [p["reach_time_mean"] - p["t_c_mean"] for p in r["per_seed"] if p["reach_time_mean"] is not None]
+        clear = [p["min_clearance_agents"] for p in r["per_seed"]]
+        axes[1].scatter(diff if len(diff) == len(clear) else [np.nan] * len(clear), clear, s=14, label=r["policy"])
+    axes[1].axhline(0, color="k", lw=0.8)
+    axes[1].axvline(0, color="k", lw=0.8, ls=":")
+    axes[1].set(xlabel="mean arrival time − t_c per seed [s]", ylabel="min agent clearance [m]",
+                title="per seed")
+    axes[1].legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> list[dict]:
+    p = argparse.ArgumentParser(prog="eval_ppo", description=__doc__.split("\n\n")[0])
+    p.add_argument("--scenario", default="random_swap")
+    p.add_argument("--n-agents", type=int, default=5)
+    p.add_argument("--dim", type=int, default=2, choices=(2, 3))
+    p.add_argument("--policies", default="nominal,stt,ppo")
+    p.add_argument("--seeds", default="1000-1019")
+    p.add_argument("--policy-kw", action="append", default=[], metavar="POLICY:KEY=VALUE")
+    p.add_argument("--env-kw", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--out", default=None, help="directory for the JSON and figures")
+    p.add_argument("--snapshot-seed", type=int, default=None, help="seed of the snapshot figures (default first)")
+    args = p.parse_args(argv)
+    from stt_env import nav2d_v0, nav3d_v0
+
+    module = nav2d_v0 if args.dim == 2 else nav3d_v0
+    env_kw = {"scenario": args.scenario, "n_agents": args.n_agents, **_kv(args.env_kw)}
+    seeds = _parse_seeds(args.seeds)
+    pkw: dict[str, dict] = {}
+    for item in args.policy_kw:
+        pol, _, kv = item.partition(":")
+        pkw.setdefault(pol, {}).update(_kv([kv]))
+    rows = [evaluate_policy(name, lambda: module.parallel_env(**env_kw), seeds, **pkw.get(name, {}))
+            for name in args.policies.split(",")]
+    title = f"{args.scenario} {args.dim}D n={args.n_agents}, seeds {args.seeds}"
+    print(title)
+    print(table(rows))
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        stem = f"eval_{args.scenario}_{args.dim}d_n{args.n_agents}"
+        (out / f"{stem}.json").write_text(json.dumps({"env_kwargs": env_kw, "results": rows}, indent=2))
+        _figure(rows, out / f"{stem}.png", title)
+        from policies import make_policy
+        from stt_env.evaluation import run_episode
+        from stt_env.plotting import snapshot_figure
+
+        seed = seeds[0] if args.snapshot_seed is None else args.snapshot_seed
+        for name in args.policies.split(","):
+            env = module.parallel_env(**env_kw)
+            res = run_episode(env, make_policy(name, env, **pkw.get(name, {})), seed=seed, policy_name=name)
+            snapshot_figure(res, out / f"snapshot_{name}_seed{seed}.png")
+    return rows
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,332 @@
+"""Train the SAMARL-style parameter-shared PPO baseline (stable-baselines3).
+
+    python -m train.train_ppo --scenario random_swap --n-agents 5 --dim 2 \\
+        --timesteps 1000000 --seed 0 --out out/ppo --device cpu --n-envs 8
+
+Every agent of every env copy is one row of a :class:`policies.ppo.ParallelEnvVec`
+driven by one shared policy (``SocialAttentionExtractor`` + MLP heads).
+"Timesteps" are SB3's: agent-decisions (rows x vec steps); each decision is held
+for ``--action-repeat`` env steps of ``dt``.
+
+Reward (``stt_env.env`` ``_rewards``, per agent and env step, summed over the
+held steps): progress (metres gained towards the target) + reach bonus (once)
+- collision (per step in contact) - late (per second outside the target after
+t_c) - proximity ``w * dt * s_a * max(0, comfort - clearance)``: the social
+discomfort term scales with the agent's own social index, so altruistic agents
+(large s_a) pay more for closeness and learn to give way.
+
+Writes to ``--out``: ``<name>.zip`` (the kept model: best held-out evaluation by
+default), ``<name>_final.zip``, ``<name>.json`` (config, versions, wall time,
+timesteps, final evaluation), ``<name>_curve.csv`` and ``<name>_curve.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+DEFAULT_REWARD = {"progress": 1.0, "reach": 10.0, "collision": 5.0, "late": 1.0, "proximity": 10.0}
+
+
+def _parse_seeds(text: str) -> list[int]:
+    out: list[int] = []
+    for part in str(text).split(","):
+        part = part.strip()
+        if not part:
+            continue
+        if "-" in part:
+            a, b = part.split("-")
+            out.extend(range(int(a), int(b) + 1))
+        else:
+            out.append(int(part))
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="train_ppo", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--scenario", default="random_swap")
+    p.add_argument("--n-agents", type=int, default=5)
+    p.add_argument("--dim", type=int, default=2, choices=(2, 3))
+    p.add_argument("--timesteps", type=int, default=1_000_000, help="agent-decisions (SB3 timesteps)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="out/ppo", help="output directory")
+    p.add_argument("--name", default=None, help="file stem (default ppo_<scenario>_<dim>d_n<n>)")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--n-envs", type=int, default=8, help="env copies (rows = n_envs * n_agents)")
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    p.add_argument("--action-repeat", type=int, default=5, help="env steps per decision")
+    p.add_argument("--n-steps", type=int, default=128, help="vec steps per rollout")
+    p.add_argument("--batch-size", type=int, default=1024)
+    p.add_argument("--n-epochs", type=int, default=5)
+    p.add_argument("--lr", type=float, default=3e-4)
+    p.add_argument("--gamma", type=float, default=0.99)
+    p.add_argument("--gae-lambda", type=float, default=0.95)
+    p.add_argument("--clip-range", type=float, default=0.2)
+    p.add_argument("--ent-coef", type=float, default=0.0)
+    p.add_argument("--log-std-init", type=float, default=-1.0)
+    p.add_argument("--embed-dim", type=int, default=64)
+    p.add_argument("--n-heads", type=int, default=4)
+    p.add_argument("--net-arch", default="64,64", help="hidden sizes of the actor and critic heads")
+    p.add_argument("--reward", action="append", default=[], metavar="TERM=W",
+                   help=f"reward weight override (defaults {DEFAULT_REWARD})")
+    p.add_argument("--comfort-distance", type=float, default=0.5)
+    p.add_argument("--env-kw", action="append", default=[], metavar="KEY=VALUE",
+                   help="extra env/scenario keyword (JSON value), e.g. disturbance=0.1")
+    p.add_argument("--eval-every", type=int, default=50_000, help="timesteps between evaluations (0: off)")
+    p.add_argument("--eval-seeds", default="500-509", help="held-out validation seeds (not the test seeds)")
+    p.add_argument("--keep", choices=("best", "final"), default="best",
+                   help="which model becomes <name>.zip")
+    p.add_argument("--max-wall-minutes", type=float, default=None,
+                   help="stop training (and save) after this wall time")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def _kv(items: list[str]) -> dict:
+    out = {}
+    for item in items:
+        key, _, val = item.partition("=")
+        try:
+            out[key] = json.loads(val)
+        except json.JSONDecodeError:
+            out[key] = val
+    return out
+
+
+def env_kwargs(cfg: dict) -> dict:
+    return {"scenario": cfg["scenario"], "n_agents": cfg["n_agents"],
+            "reward_weights": cfg["reward_weights"], "comfort_distance": cfg["comfort_distance"],
+            **cfg["env_kw"]}
+
+
+def make_env(cfg: dict):
+    from stt_env import nav2d_v0, nav3d_v0
+
+    module = nav2d_v0 if cfg["dim"] == 2 else nav3d_v0
+    return module.parallel_env(**env_kwargs(cfg))
+
+
+def config_from_args(args: argparse.Namespace) -> dict:
+    rewards = {**DEFAULT_REWARD, **{k: float(v) for k, v in _kv(args.reward).items()}}
+    name = args.name or f"ppo_{args.scenario}_{args.dim}d_n{args.n_agents}"
+    cfg = {k: v for k, v in vars(args).items() if k not in ("reward", "env_kw")}
+    cfg.update(name=name, reward_weights=rewards, env_kw=_kv(args.env_kw),
+               eval_seeds=_parse_seeds(args.eval_seeds),
+               net_arch=[int(x) for x in str(args.net_arch).split(",") if x],
+               normalize_actions=True)
+    return cfg
+
+
+def evaluate(model, cfg: dict, seeds: list[int], env=None, action_repeat: int | None = None) -> dict:
+    """Deterministic episodes on ``seeds``; means of the TRAS monitor's summary."""
+    from policies.ppo.policy import PPOPolicy
+    from stt_env.evaluation import run_episode
+
+    env = env if env is not None else make_env(cfg)
+    pol = PPOPolicy(env, model=model, action_repeat=action_repeat or cfg["action_repeat"])
+    rows = []
+    for s in seeds:
+        summ = run_episode(env, pol, seed=int(s)).summary
+        reach = np.asarray(summ["reach_time"], float)
+        rows.append({
+            "success": float(summ["success"]),
+            "collision_free": float(summ["collision_free"]),
+            "reached_by_tc": float(np.mean(summ["reached_by_tc"])),
+            "arrived": float(np.isfinite(reach).mean()),
+            "reach_minus_tc": float(np.mean(reach - np.asarray(summ["t_c"])) if np.isfinite(reach).all()
+                                    else np.nan),
+        })
+    return {k: float(np.nanmean([r[k] for r in rows])) if any(np.isfinite(r[k]) for r in rows)
+            else float("nan") for k in rows[0]}
+
+
+def _score(ev: dict) -> float:
+    return ev["success"] + ev["collision_free"] + ev["reached_by_tc"]
+
+
+def train(cfg: dict, progress: bool = True) -> dict:
+    """Train with config ``cfg`` (see :func:`config_from_args`); returns the result record."""
+    import stable_baselines3
+    import torch as th
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from policies.ppo import ParallelEnvVec, SocialAttentionExtractor, extractor_kwargs
+
+    th.set_num_threads(int(cfg["threads"]))
+    out = Path(cfg["out"])
+    out.mkdir(parents=True, exist_ok=True)
+    name = cfg["name"]
+    probe = make_env(cfg)
+    layout = probe.unwrapped.obs_layout
+    cfg["obs_layout"] = {"dim": layout.dim, "n_neighbors": layout.n_neighbors,
+                         "n_obstacles": layout.n_obstacles, "size": layout.size}
+    cfg["dt"], cfg["max_cycles"] = probe.unwrapped.dt, probe.unwrapped.max_cycles
+    venv = VecMonitor(ParallelEnvVec(lambda: make_env(cfg), n_envs=cfg["n_envs"], seed=cfg["seed"],
+                                     action_repeat=cfg["action_repeat"]))
+    policy_kwargs = dict(
+        features_extractor_class=SocialAttentionExtractor,
+        features_extractor_kwargs=extractor_kwargs(layout, embed_dim=cfg["embed_dim"], n_heads=cfg["n_heads"]),
+        net_arch=dict(pi=list(cfg["net_arch"]), vf=list(cfg["net_arch"])),
+        log_std_init=cfg["log_std_init"],
+    )
+    model = PPO("MlpPolicy", venv, n_steps=cfg["n_steps"], batch_size=cfg["batch_size"],
+                n_epochs=cfg["n_epochs"], learning_rate=cfg["lr"], gamma=cfg["gamma"],
+                gae_lambda=cfg["gae_lambda"], clip_range=cfg["clip_range"], ent_coef=cfg["ent_coef"],
+                policy_kwargs=policy_kwargs, seed=cfg["seed"], device=cfg["device"], verbose=0)
+
+    curve: list[dict] = []
+    stopped_early: dict = {}
+    best = {"score": -np.inf, "timesteps": 0}
+    t_start = time.perf_counter()
+    seeds = list(cfg["eval_seeds"])
+
+    def log_point(timesteps: int, with_eval: bool) -> None:
+        eps = list(model.ep_info_buffer) if model.ep_info_buffer is not None else []
+        row = {"timesteps": int(timesteps), "wall_s": round(time.perf_counter() - t_start, 2),
+               "ep_return_mean": float(np.mean([e["r"] for e in eps])) if eps else float("nan")}
+        if with_eval and seeds:
+            ev = evaluate(model, cfg, seeds, env=probe)
+            row.update({f"eval_{k}": v for k, v in ev.items()})
+            if _score(ev) >= best["score"]:
+                best.update(score=_score(ev), timesteps=int(timesteps), eval=ev)
+                model.save(out / f"{name}_best.zip")
+        curve.append(row)
+        _write_curve(curve, out / f"{name}_curve.csv", None, name)  # live view of the run
+
+    class Periodic(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.bar = None
+            self.next_eval = cfg["eval_every"] if cfg["eval_every"] > 0 else None
+
+        def _on_training_start(self) -> None:
+            if progress:
+                from tqdm.auto import tqdm
+
+                self.bar = tqdm(total=cfg["timesteps"], unit="step", dynamic_ncols=True, desc=name)
+            log_point(0, with_eval=self.next_eval is not None)
+
+        def _on_step(self) -> bool:
+            if self.bar is not None:
+                self.bar.update(self.training_env.num_envs)
+            limit = cfg.get("max_wall_minutes")
+            if limit is not None and time.perf_counter() - t_start > 60.0 * float(limit):
+                stopped_early["at"] = int(self.num_timesteps)
+                return False
+            return True
+
+        def _on_rollout_end(self) -> None:
+            n = self.num_timesteps
+            do_eval = self.next_eval is not None and n >= self.next_eval
+            if do_eval:
+                while self.next_eval <= n:
+                    self.next_eval += cfg["eval_every"]
+            log_point(n, with_eval=do_eval)
+            if self.bar is not None and curve:
+                last = curve[-1]
+                post = {"ret": f"{last['ep_return_mean']:.2f}"}
+                if "eval_collision_free" in last:
+                    post.update(cf=f"{last['eval_collision_free']:.2f}", succ=f"{last['eval_success']:.2f}")
+                self.bar.set_postfix(post)
+
+        def _on_training_end(self) -> None:
+            if self.bar is not None:
+                self.bar.close()
+
+    model.learn(total_timesteps=cfg["timesteps"], callback=Periodic(), progress_bar=False)
+    wall = time.perf_counter() - t_start
+    model.save(out / f"{name}_final.zip")
+    final_eval = evaluate(model, cfg, seeds, env=probe) if seeds else {}
+    if seeds and _score(final_eval) >= best["score"]:
+        best.update(score=_score(final_eval), timesteps=int(model.num_timesteps), eval=final_eval)
+        model.save(out / f"{name}_best.zip")
+    keep = out / (f"{name}_best.zip" if cfg["keep"] == "best" and seeds else f"{name}_final.zip")
+    (out / f"{name}.zip").write_bytes(keep.read_bytes())
+
+    _write_curve(curve, out / f"{name}_curve.csv", out / f"{name}_curve.png", name)
+    record = {
+        **cfg,
+        "env_kwargs": env_kwargs(cfg),
+        "command": "python -m train.train_ppo " + " ".join(sys.argv[1:]) if cfg.get("_cli") else None,
+        "timesteps_done": int(model.num_timesteps),
+        "env_steps_done": int(model.num_timesteps) * cfg["action_repeat"],
+        "wall_seconds": round(wall, 1),
+        "stopped_early_at": stopped_early.get("at"),
+        "kept": cfg["keep"] if seeds else "final",
+        "kept_timesteps": best["timesteps"] if cfg["keep"] == "best" and seeds else int(model.num_timesteps),
+        "best_eval": best.get("eval"),
+        "final_eval": final_eval,
+        "versions": {"python": platform.python_version(), "torch": th.__version__,
+                     "stable_baselines3": stable_baselines3.__version__, "numpy": np.__version__},
+    }
+    record.pop("_cli", None)
+    (out / f"{name}.json").write_text(json.dumps(record, indent=2, default=str))
+    venv.close()
+    return record
+
+
+def _write_curve(curve: list[dict], csv_path: Path, png_path: Path | None, title: str) -> None:
+    keys: list[str] = []
+    for row in curve:
+        keys += [k for k in row if k not in keys]
+    with open(csv_path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=keys)
+        w.writeheader()
+        for row in curve:
+            w.writerow({k: row.get(k, "") for k in keys})
+    if png_path is None:
+        return
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:  # pragma: no cover
+        return
+    ts = np.array([r["timesteps"] for r in curve], float)
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.6))
+    ret = np.array([r["ep_return_mean"] for r in curve], float)
+    a1.plot(ts, ret, color="C0")
+    a1.set(xlabel="timesteps (agent-decisions)", ylabel="mean episode return per agent",
+           title="training (last 100 agent-episodes)")
+    a1.grid(alpha=0.3)
+    ev = [r for r in curve if "eval_success" in r]
+    if ev:
+        te = np.array([r["timesteps"] for r in ev], float)
+        for key, lab, c in (("eval_collision_free", "collision-free", "C2"), ("eval_success", "success", "C1"),
+                            ("eval_reached_by_tc", "agents reached by t_c", "C4")):
+            a2.plot(te, [r[key] for r in ev], marker="o", ms=3, label=lab, color=c)
+        a2.set(xlabel="timesteps (agent-decisions)", ylabel="rate", ylim=(-0.05, 1.05),
+               title="held-out validation seeds")
+        a2.legend(loc="best", fontsize=8)
+        a2.grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(png_path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    args = build_parser().parse_args(argv)
+    cfg = config_from_args(args)
+    cfg["_cli"] = argv is None
+    record = train(cfg, progress=not args.no_progress)
+    fe = record.get("final_eval") or {}
+    print(f"done: {record['timesteps_done']} timesteps in {record['wall_seconds']} s; "
+          f"final eval {fe}; kept {record['kept']} @ {record['kept_timesteps']} -> "
+          f"{Path(cfg['out']) / (cfg['name'] + '.zip')}")
+    return record
+
+
+if __name__ == "__main__":
+    main()
