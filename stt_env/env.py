@@ -21,8 +21,6 @@ from .monitor import TRASMonitor
 from .sensing import ObsLayout, sense
 from .worlds import make_world
 
-TRAS_KEYS = ("collided", "in_target", "clearance_agents", "clearance_obstacles", "action_clipped", "t")
-
 DEFAULT_REWARD_WEIGHTS = {
     "progress": 1.0,  # per metre of distance to target gained this step
     "reach": 10.0,  # once, when the agent enters its target ball
@@ -219,25 +217,24 @@ class NavEnv(ParallelEnv):
         truncate = self.steps >= self.max_cycles
         collided = per_agent["collided"]
         done_now = collided & self.alive if self.terminate_on_collision else np.zeros_like(collided)
-        # Columns become per-agent rows in C loops (zip), then one cheap dict each:
-        # the PettingZoo dicts are the per-agent Python work that remains.
+        # Columns become Python lists once, then one dict literal per agent (the
+        # fastest way to build the PettingZoo dicts, the per-agent work that remains).
         live = [self._index[a] for a in self.agents]
-        t = self.t
-        tras_rows = zip(collided[live].tolist(), per_agent["in_target"][live].tolist(),
-                        self._geom.clearance_aa[live].tolist(), self._geom.clearance_ao[live].tolist(),
-                        clipped[live].tolist(), [t] * len(live))
-        term_keys = tuple(terms)
-        term_rows = zip(*(np.broadcast_to(v, collided.shape)[live].astype(float).tolist()
-                          for v in terms.values()))
-        agents = self.agents
+        agents, specs, t = self.agents, self.specs, self.t
+        col = [np.asarray(v)[live].tolist() for v in (
+            collided, per_agent["in_target"], self._geom.clearance_aa, self._geom.clearance_ao, clipped,
+            terms["progress"], terms["reach"], terms["collision"], terms["late"], terms["proximity"])]
         rewards = dict(zip(agents, rewards_arr[live].tolist()))
         dones = done_now[live].tolist()
         terminations = dict(zip(agents, dones))
         truncations = dict.fromkeys(agents, truncate)
         infos = {
-            a: {"task": self.specs[k], "tras": dict(zip(TRAS_KEYS, tras)),
-                "reward_terms": dict(zip(term_keys, term))}
-            for a, k, tras, term in zip(agents, live, tras_rows, term_rows)
+            a: {"task": specs[k],
+                "tras": {"collided": c, "in_target": inside, "clearance_agents": c_aa,
+                         "clearance_obstacles": c_ao, "action_clipped": clip, "t": t},
+                "reward_terms": {"progress": r_p, "reach": r_r, "collision": r_c, "late": r_l,
+                                 "proximity": r_x}}
+            for a, k, c, inside, c_aa, c_ao, clip, r_p, r_r, r_c, r_l, r_x in zip(agents, live, *col)
         }
         self.alive &= ~done_now
         if truncate:
