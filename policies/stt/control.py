@@ -1,4 +1,4 @@
-"""Closed-form, approximation-free STT controller (eq. Control_ras), vectorised.
+"""Closed-form, approximation-free STT controller (eq. Control_ras), all agents.
 
 Stage 1 (ball-shaped tube, all agents):
     e = ||y - c|| / (r - rho),  eps = ln((1 + e)/(1 - e)),  r2 = -kappa1 eps (y - c)
@@ -13,12 +13,18 @@ step cannot overshoot the centre (|r2| dt <= ||y - c||); actions are scaled
 into the action box (stage 1 keeps its direction); and every step reports
 which agents left their tube / funnel or were saturated.  The controller uses
 only y, x2, the tube and its own gains: never f, g or w.
+
+The arithmetic lives once, in ``kernels.py`` (``stage1``, ``stage2_coord``,
+``box_scale``, ``control_one``); the functions here are array wrappers with the
+historical signatures.  ``control_reference.py`` is the per-agent oracle.
 """
 from __future__ import annotations
 
 from typing import NamedTuple
 
 import numpy as np
+
+from . import kernels as K
 
 __all__ = ["ControlResult", "transformed_error", "stage1_reference", "velocity_funnel",
            "stage2_control", "scale_into_box", "clip_into_box", "stt_control"]
@@ -35,10 +41,23 @@ class ControlResult(NamedTuple):
     overshoot_limited: np.ndarray  # (n,) bool: one-step overshoot limit was active
 
 
+def _f64(a):
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def _rows(a, n, dim):
+    """A per-agent scalar (n,) or per-coordinate (n, d) value as (n, d)."""
+    a = np.asarray(a, dtype=np.float64)
+    if a.ndim <= 1:
+        a = np.broadcast_to(a.reshape(-1, 1) if a.ndim == 1 else a, (n, dim))
+    return np.ascontiguousarray(np.broadcast_to(a, (n, dim)))
+
+
 def transformed_error(e, delta):
     """eps = ln((1 + e)/(1 - e)) with e clipped to |e| <= 1 - delta (DESIGN §3.6)."""
-    e = np.clip(e, -(1.0 - delta), 1.0 - delta)
-    return np.log1p(e) - np.log1p(-e), e
+    e = np.asarray(e, dtype=np.float64)
+    eps, clipped = K.transformed_kernel(np.ascontiguousarray(e.reshape(-1)), float(delta))
+    return eps.reshape(e.shape)[()], clipped.reshape(e.shape)[()]
 
 
 def stage1_reference(y, centre, radius, body_radius, kappa1, dt, delta=1e-3):
@@ -46,24 +65,18 @@ def stage1_reference(y, centre, radius, body_radius, kappa1, dt, delta=1e-3):
 
     Returns (r2 (n, d), raw normalised error (n,), overshoot-limited (n,) bool).
     """
-    offset = np.asarray(y, float) - np.asarray(centre, float)
-    distance = np.sqrt(np.einsum("kd,kd->k", offset, offset))
-    room = np.asarray(radius, float) - np.asarray(body_radius, float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        e_raw = np.where(room > 0.0, distance / room, np.inf)   # r <= rho: body cannot fit
-    eps, _ = transformed_error(e_raw, delta)
-    gain = np.asarray(kappa1, float) * eps
-    # |r2| dt = gain dt ||y - c|| <= ||y - c||: one step never passes the centre.
-    limit = 1.0 / dt
-    overshoot = gain > limit
-    gain = np.minimum(gain, limit)
-    return -gain[:, None] * offset, e_raw, overshoot
+    y = _f64(y)
+    n, dim = y.shape
+    vec = lambda a: np.ascontiguousarray(np.broadcast_to(np.asarray(a, np.float64), (n,)))
+    return K.stage1_kernel(dim, y, _f64(np.broadcast_to(centre, y.shape)), vec(radius),
+                           vec(body_radius), vec(kappa1), float(dt), float(delta))
 
 
 def velocity_funnel(t, p, q, mu):
     """gamma_z(t) = (p - q) e^{-mu t} + q, p > q > 0 (Stage z of eq. Control_ras)."""
-    p, q, mu = (np.asarray(a, float) for a in (p, q, mu))
-    return (p - q) * np.exp(-mu * t) + q
+    p, q, mu = np.broadcast_arrays(*(np.asarray(a, np.float64) for a in (p, q, mu)))
+    flat = [np.ascontiguousarray(a).reshape(-1) for a in (p, q, mu)]
+    return K.funnel_kernel(float(t), *flat).reshape(p.shape)[()]
 
 
 def stage2_control(x2, r2, gamma, kappa2, dt, delta=1e-3):
@@ -73,14 +86,12 @@ def stage2_control(x2, r2, gamma, kappa2, dt, delta=1e-3):
     one-step limit |u_i| dt <= |x2_i - r2_i| is the stage-2 analogue of
     DESIGN §3.6 for a unit input gain (it only binds near the funnel edge).
     """
-    error = np.asarray(x2, float) - np.asarray(r2, float)
-    e_raw = error / gamma
-    eps, e = transformed_error(e_raw, delta)
-    xi = 4.0 / (gamma * (1.0 - e * e))
-    u = -np.asarray(kappa2, float)[:, None] * xi * eps
-    bound = np.abs(error) / dt
-    overshoot = np.any(np.abs(u) > bound, axis=1)
-    return np.clip(u, -bound, bound), e_raw, overshoot
+    x2 = _f64(x2)
+    n, _ = x2.shape
+    return K.stage2_kernel(x2, _f64(np.broadcast_to(r2, x2.shape)),
+                           _f64(np.broadcast_to(gamma, x2.shape)),
+                           np.ascontiguousarray(np.broadcast_to(np.asarray(kappa2, np.float64), (n,))),
+                           float(dt), float(delta))
 
 
 def scale_into_box(u, low, high):
@@ -88,16 +99,25 @@ def scale_into_box(u, low, high):
 
     Assumes low <= 0 <= high per coordinate (a symmetric or zero-containing box).
     """
-    u = np.asarray(u, float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        factor = np.where(u > high, high / u, np.where(u < low, low / u, 1.0))
-    scale = np.clip(factor.min(axis=1), 0.0, 1.0)
-    return u * scale[:, None], scale < 1.0
+    u = _f64(u)
+    return K.box_kernel(u, _f64(np.broadcast_to(low, u.shape)), _f64(np.broadcast_to(high, u.shape)))
 
 
 def clip_into_box(u, low, high):
     clipped = np.clip(u, low, high)
     return clipped, np.any(clipped != u, axis=1)
+
+
+def pack_control_params(order, body_radius, kappa1, kappa2, velocity_limit, n):
+    """(n, NC) matrix of the per-agent controller scalars (kernels.C_*)."""
+    out = np.empty((n, K.NC))
+    out[:, K.C_ORDER] = np.broadcast_to(np.asarray(order, np.float64), (n,))
+    out[:, K.C_RHO] = np.broadcast_to(np.asarray(body_radius, np.float64), (n,))
+    out[:, K.C_K1] = np.broadcast_to(np.asarray(kappa1, np.float64), (n,))
+    out[:, K.C_K2] = np.broadcast_to(np.asarray(kappa2, np.float64), (n,))
+    vlim = np.inf if velocity_limit is None else velocity_limit
+    out[:, K.C_VLIM] = np.broadcast_to(np.asarray(vlim, np.float64), (n,))
+    return out
 
 
 def stt_control(order, y, x2, centre, radius, body_radius, t, dt, action_low, action_high,
@@ -113,41 +133,24 @@ def stt_control(order, y, x2, centre, radius, body_radius, t, dt, action_low, ac
     above what the robot can brake from winds the velocity loop up and the
     output overshoots its tube; the paper (unbounded inputs) needs no limit.
     """
-    order = np.asarray(order)
-    y = np.asarray(y, float)
+    y = _f64(y)
     n, dim = y.shape
-    radius = np.asarray(radius, float)
-    offset = y - np.asarray(centre, float)
-    distance = np.sqrt(np.einsum("kd,kd->k", offset, offset))
-    error_ratio = distance / radius
-
-    r2, body_error, overshoot = stage1_reference(y, centre, radius, body_radius, kappa1, dt, delta)
-    velocity_cmd, saturated_vel = scale_into_box(r2, action_low, action_high)
-
-    def per_coord(a):
-        a = np.asarray(a, float)
-        return a[:, None] * np.ones(dim) if a.ndim == 1 else a
-
-    gamma = velocity_funnel(t, per_coord(p), per_coord(q), per_coord(mu))
-    r2_order2 = r2
-    if velocity_limit is not None:
-        speed = np.sqrt(np.einsum("kd,kd->k", r2, r2))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            shrink = np.where(speed > velocity_limit, velocity_limit / speed, 1.0)
-        r2_order2 = r2 * shrink[:, None]
-    accel, e2, overshoot2 = stage2_control(x2, r2_order2, gamma, np.asarray(kappa2, float), dt,
-                                           delta)
-    accel_cmd, saturated_acc = scale_into_box(accel, action_low, action_high)
-
-    second = order == 2
-    action = np.where(second[:, None], accel_cmd, velocity_cmd)
-    return ControlResult(
-        action=action,
-        r2=r2,
-        error_ratio=error_ratio,
-        body_error=body_error,
-        left_tube=body_error >= 1.0,
-        left_funnel=second & np.any(np.abs(e2) >= 1.0, axis=1),
-        saturated=np.where(second, saturated_acc, saturated_vel),
-        overshoot_limited=overshoot | (second & overshoot2),
-    )
+    params = pack_control_params(order, body_radius, kappa1, kappa2, velocity_limit, n)
+    action = np.empty((n, dim))
+    r2 = np.empty((n, dim))
+    scratch = np.empty((n, dim))
+    ratio = np.empty(n)
+    body = np.empty(n)
+    flags = np.zeros((n, 4), dtype=np.bool_)
+    K.control_kernel(dim, params, y, _f64(np.broadcast_to(x2, y.shape)),
+                     _f64(np.broadcast_to(centre, y.shape)),
+                     np.ascontiguousarray(np.broadcast_to(np.asarray(radius, np.float64), (n,))),
+                     _rows(p, n, dim), _rows(q, n, dim), _rows(mu, n, dim), float(t), float(dt),
+                     _f64(np.broadcast_to(action_low, (n, dim))),
+                     _f64(np.broadcast_to(action_high, (n, dim))), float(delta),
+                     action, r2, scratch, ratio, body, flags)
+    return ControlResult(action=action, r2=r2, error_ratio=ratio, body_error=body,
+                         left_tube=flags[:, K.F_LEFT_TUBE].copy(),
+                         left_funnel=flags[:, K.F_LEFT_FUNNEL].copy(),
+                         saturated=flags[:, K.F_SATURATED].copy(),
+                         overshoot_limited=flags[:, K.F_OVERSHOOT].copy())

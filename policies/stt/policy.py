@@ -11,6 +11,11 @@ Per env step (``act``), with observations at time t:
  2. radii r(t) of all tubes from the current centres (eq. rad_sol);
  3. control of every agent (eq. Control_ras) from y(t), x2(t) and Gamma(t);
  4. all centres advanced to t + dt (eq. cen_dynamic, DESIGN §3.2-3.3).
+Steps 2-4 and the diagnostics are one compiled call (``kernels.policy_step``),
+with a persistent neighbour list (all pairs for small n, a uniform grid for
+large n; the result does not depend on which).  The first ``act`` of a
+process loads the kernels from numba's on-disk cache (or compiles them once
+per machine, see README).
 """
 from __future__ import annotations
 
@@ -21,9 +26,10 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from . import kernels
 from .config import STTConfig
-from .control import ControlResult, stage1_reference, stt_control
-from .tubes import Obstacles, TubeParams, TubeSystem, geometry, tube_radii
+from .control import ControlResult, pack_control_params, stage1_reference
+from .tubes import Obstacles, TubeParams, TubeSystem
 
 __all__ = ["STTPolicy", "STTDiagnostics", "check_assumptions"]
 
@@ -140,7 +146,7 @@ class STTPolicy:
         self.params: TubeParams | None = None
         self.system: TubeSystem | None = None
         self.diagnostics = STTDiagnostics()
-        self.last_control: ControlResult | None = None
+        self._control_buffers = None
         self._centres_now = None
         self._radii_now = None
 
@@ -148,7 +154,23 @@ class STTPolicy:
     @property
     def tubes(self):
         """(centres (n, d), radii (n,)) of the tubes at the last observed time."""
-        return self._centres_now, self._radii_now
+        if self._centres_now is None:
+            return None, None
+        return self._centres_now[:, :self.params.dim].copy(), self._radii_now.copy()
+
+    @property
+    def last_control(self) -> ControlResult | None:
+        """The controller's output of the last ``act`` (eq. Control_ras)."""
+        if self._control_buffers is None:
+            return None
+        action, r2, ratio, body, flags = self._control_buffers
+        dim = self.params.dim
+        return ControlResult(
+            action=action[:, :dim].copy(), r2=r2[:, :dim].copy(), error_ratio=ratio.copy(),
+            body_error=body.copy(), left_tube=flags[:, kernels.F_LEFT_TUBE].copy(),
+            left_funnel=flags[:, kernels.F_LEFT_FUNNEL].copy(),
+            saturated=flags[:, kernels.F_SATURATED].copy(),
+            overshoot_limited=flags[:, kernels.F_OVERSHOOT].copy())
 
     def _unpack(self, obs: Mapping[str, np.ndarray], present: Sequence[int]):
         batch = np.stack([np.asarray(obs[self.agents[k]], dtype=np.float64) for k in present])
@@ -226,53 +248,125 @@ class STTPolicy:
         self.funnel_q = q
         self.velocity_cap = cfg.velocity_caps(tasks)
         self.diagnostics = STTDiagnostics()
-        self._centres_now = self.system.centres.copy()
-        self._radii_now = radii
+        first = next(iter(obs.values()))
+        self._prepare_kernel_state(starts, radii, int(np.asarray(first).shape[-1]))
         return self
+
+    def _prepare_kernel_state(self, starts, radii, obs_size):
+        """Packed parameters, observation columns, output buffers, neighbour list."""
+        cfg, params = self.config, self.params
+        n, dim = params.n, params.dim
+        pad = kernels.pad3
+        mu = cfg.mu[:, None] * np.ones(dim) if cfg.mu.ndim == 1 else cfg.mu
+        self._k_control = pack_control_params(self.order, self.body_radius, cfg.kappa1,
+                                              cfg.kappa2, self.velocity_cap, n)
+        V = np.zeros((kernels.NV, n, 3))
+        V[kernels.V_TARGET] = params._target3
+        for slot, value in ((kernels.V_P, self.funnel_p), (kernels.V_Q, self.funnel_q),
+                            (kernels.V_MU, mu), (kernels.V_LOW, self.action_low),
+                            (kernels.V_HIGH, self.action_high)):
+            V[slot] = pad(value)
+        self._k_vectors = V
+        # columns of pos, vel, obs_rel_pos, obs_radius, obs_mask in an observation
+        probe = self._unpack_batch(np.arange(obs_size, dtype=np.float64)[None, :])
+        names = ["pos", "vel"] + (["obs_rel_pos", "obs_radius", "obs_mask"]
+                                  if "obs_radius" in probe else [])
+        self._k_cols = np.concatenate(
+            [np.asarray(probe[key][0], dtype=np.float64).reshape(-1) for key in names]
+        ).round().astype(np.int64)
+        self._k_centres = pad(starts)
+        self._k_fpar = np.zeros(kernels.NF)
+        f = self._k_fpar
+        f[kernels.F_DT] = self.dt
+        f[kernels.F_SUBSTEPS] = self.system.substeps
+        f[kernels.F_DIM] = dim
+        f[kernels.F_LITERAL] = float(params.literal_sif)
+        f[kernels.F_HOLD] = float(params.hold_after_arrival)
+        f[kernels.F_THETA] = params.gap_fraction
+        f[kernels.F_DELTA] = cfg.error_clip
+        f[kernels.F_SKIN] = 0.5 * float(params.r_max.max())
+        f[kernels.F_USE_GRID] = float(kernels.use_grid_for(n))
+        self._k_rows_all = np.arange(n, dtype=np.int64)
+        self._k_ptr = np.zeros(n + 1, dtype=np.int64)
+        self._k_idx = np.zeros(1, dtype=np.int64)
+        self._k_ref = self._k_centres.copy()
+        # outputs (reused every step; the public views copy them)
+        self._k_ov = np.zeros((kernels.NO, n, 3))
+        self._k_ov[kernels.O_CENTRES] = self._k_centres
+        self._k_osc = np.zeros((kernels.NOS, n))
+        self._k_osc[kernels.OS_RADII] = radii
+        self._k_flags = np.zeros((n, 5), dtype=np.bool_)
+        self._k_scalars = np.zeros(kernels.NS)
+        self._k_built = False
+        self._control_buffers = None
+        self._centres_now = self._k_ov[kernels.O_CENTRES]
+        self._radii_now = self._k_osc[kernels.OS_RADII]
+        self._all_present = list(range(n))
+
+    def _unpack_batch(self, batch):
+        try:
+            return self.layout.unpack(batch)
+        except Exception:  # a layout that only unpacks single vectors
+            single = [self.layout.unpack(row) for row in batch]
+            return {key: np.stack([s[key] for s in single]) for key in single[0]}
 
     # ------------------------------------------------------------------
     def act(self, obs) -> dict:
         if self.system is None:
             raise RuntimeError("call reset(obs, infos) before act(obs)")
-        cfg = self.config
-        present, _, y, x2, obstacles = self._observed(obs)
-        system = self.system
-        centres = system.centres.copy()
-        geom = geometry(centres, obstacles)
-        radii = tube_radii(geom, self.params, system.shares())          # eq. rad_sol
-        control = stt_control(self.order, y, x2, centres, radii, self.body_radius,
-                              system.t - self.t_start, self.dt, self.action_low,
-                              self.action_high, cfg.kappa1, cfg.kappa2, self.funnel_p,
-                              self.funnel_q, cfg.mu, cfg.error_clip, self.velocity_cap)
-        report = system.step(self.dt, obstacles)                          # eq. cen_dynamic
-        self._record(present, geom, radii, control, report)
-        self._centres_now, self._radii_now = centres, radii
-        self.last_control = control
-        return {self.agents[k]: control.action[k].astype(np.float32) for k in present}
+        params, system = self.params, self.system
+        n = params.n
+        if len(obs) == n and list(obs) == self.agents:          # the env's usual dict
+            present = self._all_present
+            batch = np.concatenate(list(obs.values())).reshape(n, -1)
+            rows = self._k_rows_all
+        else:
+            present = [k for k, a in enumerate(self.agents) if a in obs]
+            rows = np.full(n, -1, dtype=np.int64)
+            rows[present] = np.arange(len(present))
+            batch = (np.stack([np.asarray(obs[self.agents[k]]) for k in present]) if present
+                     else np.zeros((0, 1), dtype=np.float32))
+        f = self._k_fpar
+        f[kernels.F_T] = system.t
+        f[kernels.F_TCTRL] = system.t - self.t_start
+        f[kernels.F_BUILT] = 1.0 if self._k_built else 0.0
+        # eq. rad_sol -> eq. Control_ras -> eq. cen_dynamic, all agents, one call
+        self._k_idx, actions = kernels.policy_step(
+            batch, rows, self._k_cols, self._k_centres, self._k_vectors, params._packed,
+            self._k_control, f, self._k_ptr, self._k_idx, self._k_ref, self._k_ov, self._k_osc,
+            self._k_flags, self._k_scalars)
+        self._k_built = True
+        system.centres = self._k_centres[:, :params.dim].copy()
+        system.steps += 1
+        system.t = system.t0 + system.steps * self.dt
+        self._record(present, rows)
+        ov, osc, flags = self._k_ov, self._k_osc, self._k_flags
+        self._control_buffers = (ov[kernels.O_ACTION], ov[kernels.O_R2],
+                                 osc[kernels.OS_RATIO], osc[kernels.OS_BODY], flags)
+        if present is self._all_present:
+            return dict(zip(self.agents, actions))
+        return {self.agents[k]: actions[k] for k in present}
 
-    def _record(self, present, geom, radii, control, report):
+    def _record(self, present, rows):
         d = self.diagnostics
-        n = self.params.n
-        present_mask = np.zeros(n, dtype=bool)
-        present_mask[present] = True
-        tube_gap = geom.agent_dist - radii[:, None] - radii[None, :]
-        np.fill_diagonal(tube_gap, np.inf)
-        obstacle_gap = np.where(geom.obs_mask, geom.obs_dist - geom.obs_radius - radii[:, None],
-                                np.inf)
-        left = control.left_tube & present_mask
-        saturated = control.saturated & present_mask
+        scalars, flags = self._k_scalars, self._k_flags
         d.step += 1
-        d.max_error_ratio = float(control.error_ratio[present_mask].max(initial=0.0))
-        d.min_tube_gap = float(tube_gap.min(initial=np.inf))
-        d.min_obstacle_gap = float(obstacle_gap.min(initial=np.inf))
-        d.min_radius = float(radii.min())
-        d.saturated_steps += int(saturated.any())
-        d.left_tube_steps += int(left.any())
-        d.barrier_violations += int(report.violations)
-        d.capped_steps += int(report.capped.any())
+        d.max_error_ratio = float(scalars[kernels.S_MAX_RATIO])
+        d.min_tube_gap = float(scalars[kernels.S_MIN_TUBE_GAP])
+        d.min_obstacle_gap = float(scalars[kernels.S_MIN_OBS_GAP])
+        d.min_radius = float(scalars[kernels.S_MIN_RADIUS])
+        d.saturated_steps += int(scalars[kernels.S_ANY_SAT] > 0)
+        d.left_tube_steps += int(scalars[kernels.S_ANY_LEFT] > 0)
+        d.barrier_violations += int(scalars[kernels.S_VIOL])
+        d.capped_steps += int(scalars[kernels.S_ANY_CAPPED] > 0)
         d.worst_error_ratio = max(d.worst_error_ratio, d.max_error_ratio)
         d.worst_tube_gap = min(d.worst_tube_gap, d.min_tube_gap)
         d.worst_obstacle_gap = min(d.worst_obstacle_gap, d.min_obstacle_gap)
         d.worst_radius = min(d.worst_radius, d.min_radius)
-        d.left_tube = left
-        d.saturated = saturated
+        if present is self._all_present:
+            d.left_tube = flags[:, kernels.F_LEFT_TUBE].copy()
+            d.saturated = flags[:, kernels.F_SATURATED].copy()
+        else:
+            here = rows >= 0
+            d.left_tube = flags[:, kernels.F_LEFT_TUBE] & here
+            d.saturated = flags[:, kernels.F_SATURATED] & here

@@ -9,9 +9,15 @@ DESIGN §3 are implemented and marked ``# DESIGN §3.x``.
 
 Shapes: ``n`` agents, ``d`` in {2, 3}, ``M`` obstacle slots per agent.  Every
 agent senses its own obstacles, so obstacles come as per-agent padded arrays
-``(n, M, d)`` with radii ``(n, M)`` and a boolean mask ``(n, M)``.  Pairwise
-agent terms are ``(n, n)`` arrays computed once per (sub-)step; there are no
-per-agent Python loops here (see ``tubes_reference.py`` for the slow oracle).
+``(n, M, d)`` with radii ``(n, M)`` and a boolean mask ``(n, M)``.
+
+The mathematics itself lives once, in the compiled kernels of ``kernels.py``
+(scalar helpers in the paper's notation, loops over agents and neighbour
+pairs, a uniform-grid neighbour search for large n).  The functions here are
+thin array wrappers over those kernels with the historical signatures (a
+``Geometry`` of (n, n) pair arrays, a shares matrix ``phi``...); the stepping
+functions (``step_tubes``, ``TubeSystem``) call the whole-step kernels
+directly.  ``tubes_reference.py`` is the slow per-agent oracle.
 """
 from __future__ import annotations
 
@@ -19,6 +25,8 @@ import dataclasses
 from typing import NamedTuple
 
 import numpy as np
+
+from . import kernels as K
 
 __all__ = [
     "Obstacles",
@@ -41,11 +49,22 @@ __all__ = [
     "limit_displacement",
     "step_tubes",
     "safety_gaps",
+    "tube_radii_at",
+    "cap_speed",
+    "agent_distance_shares",
+    "goal_velocity",
+    "SLIDE_TOL",
 ]
 
 # A centre exactly on top of another point has no direction; use e_x (any
 # fixed unit vector keeps the push well defined and deterministic).
 _DEFAULT_DIRECTION_AXIS = 0
+
+# An obstacle's tangential push keeps the +90 degree sense while the goal is not
+# clearly behind it, and turns to the other sense as the cosine between the two
+# goes from -SLIDE_TOL to -3 SLIDE_TOL (a continuous blend: no jump in dc/dt that
+# a robot could not follow). A dead-ahead obstacle keeps the +90 degree roundabout.
+SLIDE_TOL = K.SLIDE_TOL
 
 
 # --------------------------------------------------------------------------
@@ -151,6 +170,9 @@ class TubeParams:
                            np.broadcast_to(np.asarray(speed, float), (n,)).copy())
         if not 0.0 < self.gap_fraction < 1.0:
             raise ValueError("gap_fraction must lie in (0, 1) (DESIGN §3.3)")
+        # kernel inputs, packed once (treat the arrays above as read-only)
+        object.__setattr__(self, "_packed", K.pack_tube_params(self))
+        object.__setattr__(self, "_target3", K.pad3(target))
 
     @property
     def n(self) -> int:
@@ -184,29 +206,42 @@ class StepReport(NamedTuple):
 
 
 # --------------------------------------------------------------------------
+# helpers
+# --------------------------------------------------------------------------
+def _f64(a):
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def _vec(a, n):
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=np.float64), (n,)))
+
+
+def _obstacle_arrays(obstacles: Obstacles):
+    return (K.pad3(obstacles.positions), _f64(obstacles.radii),
+            np.ascontiguousarray(obstacles.mask, dtype=np.bool_))
+
+
+def _geometry_arrays(geom: Geometry):
+    return (_f64(geom.agent_dist), K.pad3(geom.agent_unit), _f64(geom.obs_dist),
+            K.pad3(geom.obs_unit), _f64(geom.obs_radius),
+            np.ascontiguousarray(geom.obs_mask, dtype=np.bool_))
+
+
+# --------------------------------------------------------------------------
 # social interaction function (eq. SIF, DESIGN §3.1)
 # --------------------------------------------------------------------------
-def _log_decay(t_c, t, b):
-    """ln of the SIF decay exp(-(t - t_c)^2 / b^2) for t >= t_c, 0 before (eq. SIF).
-
-    b = 0 (allowed by the paper, b in [0, 1]) is a step: -inf after t_c.
-    """
-    t_c = np.asarray(t_c, dtype=float)
-    b = np.asarray(b, dtype=float)
-    late = np.maximum(t - t_c, 0.0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        log_decay = -(late / b) ** 2
-    log_decay = np.where(late == 0.0, 0.0, log_decay)
-    return np.where((b == 0.0) & (late > 0.0), -np.inf, log_decay)
-
-
 def sif_log_weights(social, t_c, t, b):
     """ln w_k(t) = ln s_k + ln decay_k(t)  (DESIGN §3.1, eq. SIF).
 
-    Working in logs keeps the weights exact long after exp(-(t-t_c)^2/b^2)
-    would underflow (which would make the shares jump when it does).
+    decay_k = exp(-(t - t_c,k)^2 / b_k^2) after t_c,k, 1 before (b = 0: a step,
+    -inf after t_c).  Working in logs keeps the weights exact long after the
+    decay would underflow (which would make the shares jump when it does).
     """
-    return np.log(np.asarray(social, dtype=float)) + _log_decay(t_c, t, b)
+    social = np.asarray(social, dtype=float)
+    shape = np.broadcast_shapes(social.shape, np.shape(t_c), np.shape(b))
+    flat = [np.ascontiguousarray(np.broadcast_to(np.asarray(a, float), shape)).reshape(-1)
+            for a in (social, t_c, b)]
+    return K.log_weights_kernel(flat[0], flat[1], float(t), flat[2]).reshape(shape)
 
 
 def sif_weights(social, t_c, t, b):
@@ -226,20 +261,11 @@ def pairwise_shares(social, t_c, t, b, literal: bool = False):
 
     ``literal=True``: the paper's eq. SIF verbatim,
     phi_kl = s_k / (s_k + s_l) * decay_k(t) (shares need not sum to one).
+    (kernels.pair_share)
     """
-    social = np.asarray(social, dtype=float)
+    social = _f64(np.asarray(social, dtype=float).reshape(-1))
     n = social.shape[0]
-    by_social = social[:, None] / (social[:, None] + social[None, :])
-    if literal:
-        phi = by_social * np.exp(_log_decay(t_c, t, b))[:, None]
-    else:
-        log_w = sif_log_weights(social, t_c, t, b)
-        with np.errstate(invalid="ignore"):
-            diff = log_w[:, None] - log_w[None, :]
-        phi = 0.5 * (1.0 + np.tanh(0.5 * diff))
-        phi = np.where(np.isnan(diff), by_social, phi)  # both decayed to 0
-    phi[np.arange(n), np.arange(n)] = 0.0
-    return phi
+    return K.shares_kernel(social, _vec(t_c, n), float(t), _vec(b, n), bool(literal))
 
 
 # --------------------------------------------------------------------------
@@ -255,6 +281,8 @@ def _safe_unit(diff, dist):
 
 
 def geometry(centres, obstacles: Obstacles) -> Geometry:
+    """All pairwise geometry of one instant as (n, n) / (n, M) arrays (for analysis
+    and the array wrappers; the stepping kernels never build these)."""
     centres = np.asarray(centres, dtype=float)
     agent_diff = centres[:, None, :] - centres[None, :, :]
     agent_dist = np.sqrt(np.einsum("kld,kld->kl", agent_diff, agent_diff))
@@ -273,11 +301,11 @@ def neighbourhoods(geom: Geometry, r_max):
     obstacle j near k:  ||c_k - o_j|| - r_o,j <= r_max,k        -> (n, M)
     agent l near k:     ||c_k - c_l|| <= r_max,k + r_max,l (l != k) -> (n, n)
     """
-    r_max = np.asarray(r_max, dtype=float)
-    near_obs = geom.obs_mask & (geom.obs_dist - geom.obs_radius <= r_max[:, None])
-    near_agents = geom.agent_dist <= r_max[:, None] + r_max[None, :]
-    np.fill_diagonal(near_agents, False)
-    return near_obs, near_agents
+    n = geom.agent_dist.shape[0]
+    return K.neighbourhoods_kernel(_f64(geom.agent_dist), _f64(geom.obs_dist),
+                                   _f64(geom.obs_radius),
+                                   np.ascontiguousarray(geom.obs_mask, dtype=np.bool_),
+                                   _vec(r_max, n))
 
 
 def safety_gaps(geom: Geometry, r_min):
@@ -286,11 +314,11 @@ def safety_gaps(geom: Geometry, r_min):
     obstacle: ||c_k - o_j|| - (r_o,j + r_min,k)   (n, M), +inf in empty slots
     agents:   ||c_k - c_l|| - (r_min,k + r_min,l) (n, n), +inf on the diagonal
     """
-    r_min = np.asarray(r_min, dtype=float)
-    obs_gap = np.where(geom.obs_mask, geom.obs_dist - (geom.obs_radius + r_min[:, None]), np.inf)
-    agent_gap = geom.agent_dist - (r_min[:, None] + r_min[None, :])
-    np.fill_diagonal(agent_gap, np.inf)
-    return obs_gap, agent_gap
+    n = geom.agent_dist.shape[0]
+    return K.safety_gaps_kernel(_f64(geom.agent_dist), _f64(geom.obs_dist),
+                                _f64(geom.obs_radius),
+                                np.ascontiguousarray(geom.obs_mask, dtype=np.bool_),
+                                _vec(r_min, n))
 
 
 # --------------------------------------------------------------------------
@@ -303,14 +331,7 @@ def agent_distance_shares(geom: Geometry, params: TubeParams, phi):
     W_kl = (1 - lambda)(1 - phi_kl) + lambda (r_max,k - r_min,k)/(r_max,kl - r_min,kl).
     With phi_kl + phi_lk = 1:  d'_kl + d'_lk = D exactly (DESIGN §3.1).
     """
-    r_min, r_max = params.r_min, params.r_max
-    r_min_kl = r_min[:, None] + r_min[None, :]
-    r_max_kl = r_max[:, None] + r_max[None, :]
-    span_kl = r_max_kl - r_min_kl
-    excess = geom.agent_dist - r_min_kl
-    lam = excess / span_kl
-    weight = (1.0 - lam) * (1.0 - phi) + lam * (r_max - r_min)[:, None] / span_kl
-    return r_min[:, None] + excess * weight
+    return K.dprime_kernel(_f64(geom.agent_dist), params.r_min, params.r_max, _f64(phi))
 
 
 def tube_radii(geom: Geometry, params: TubeParams, phi, near=None):
@@ -324,21 +345,10 @@ def tube_radii(geom: Geometry, params: TubeParams, phi, near=None):
     it can only bind when a barrier margin has already been crossed.
     """
     near_obs, near_agents = neighbourhoods(geom, params.r_max) if near is None else near
-    nu = params.nu[:, None]
-    obs_surface = geom.obs_dist - geom.obs_radius                 # d'_j (eq. rho)
-    d_agents = agent_distance_shares(geom, params, phi)          # d'_kl (eq. rad_agent)
-    exponents = np.concatenate(
-        [
-            -nu * params.r_max[:, None],
-            np.where(near_obs, -nu * obs_surface, -np.inf),
-            np.where(near_agents, -nu * d_agents, -np.inf),
-        ],
-        axis=1,
-    )
-    top = exponents.max(axis=1, keepdims=True)                   # finite: r_max term
-    lse = top[:, 0] + np.log(np.exp(exponents - top).sum(axis=1))
-    radii = -lse / params.nu
-    return np.maximum(radii, params.gap_floor)
+    return K.radii_geometry_kernel(
+        _f64(geom.agent_dist), _f64(geom.obs_dist), _f64(geom.obs_radius),
+        np.ascontiguousarray(near_obs, dtype=np.bool_),
+        np.ascontiguousarray(near_agents, dtype=np.bool_), _f64(phi), params._packed)
 
 
 # --------------------------------------------------------------------------
@@ -354,28 +364,15 @@ def tangential(m):
     """
     m = np.asarray(m, dtype=float)
     dim = m.shape[-1]
-    if dim == 2:
-        return np.stack([-m[..., 1], m[..., 0]], axis=-1)
-    if dim != 3:
+    if dim not in (2, 3):
         raise ValueError(f"tangential direction defined for dim 2 or 3, got {dim}")
-    m_norm = np.sqrt(np.einsum("...d,...d->...", m, m))
-    about_z = np.stack([m[..., 1], -m[..., 0], np.zeros_like(m[..., 0])], axis=-1)   # m x e_z
-    about_x = np.stack([np.zeros_like(m[..., 0]), m[..., 2], -m[..., 1]], axis=-1)   # m x e_x
-    z_norm = np.sqrt(np.einsum("...d,...d->...", about_z, about_z))
-    parallel = z_norm <= 1e-9 * m_norm
-    v = np.where(parallel[..., None], about_x, about_z)
-    v_norm = np.where(parallel, np.sqrt(np.einsum("...d,...d->...", about_x, about_x)), z_norm)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        scale = np.where(v_norm > 0.0, m_norm / v_norm, 0.0)
-    return v * scale[..., None]
+    rows = K.pad3(m.reshape(-1, dim))
+    return K.tangential_kernel(rows, dim)[:, :dim].reshape(m.shape)
 
 
 def goal_velocity(centres, t, params: TubeParams):
     """gamma_k of eq. goal: h1 t_c/(t_c - t) (eta - c) before t_c, 0 after."""
-    before = t < params.t_c
-    with np.errstate(divide="ignore", invalid="ignore"):
-        gain = np.where(before, params.h1 * params.t_c / (params.t_c - t), 0.0)
-    return gain[:, None] * (params.target - np.asarray(centres, dtype=float))
+    return K.goal_velocity_kernel(_f64(centres), float(t), params._packed, _f64(params.target))
 
 
 def goal_step_exact(centres, t, dt, params: TubeParams):
@@ -385,19 +382,8 @@ def goal_step_exact(centres, t, dt, params: TubeParams):
     a step that reaches or crosses t_c lands exactly on eta; after t_c the
     goal term is 0.  Explicit Euler on t_c/(t_c - t) would overshoot.
     """
-    centres = np.asarray(centres, dtype=float)
-    before = t < params.t_c
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.clip((params.t_c - t - dt) / (params.t_c - t), 0.0, 1.0)
-    factor = np.where(before, ratio ** (params.h1 * params.t_c), 1.0)
-    return params.target + (centres - params.target) * factor[:, None]
-
-
-# An obstacle's tangential push keeps the +90 degree sense while the goal is not
-# clearly behind it, and turns to the other sense as the cosine between the two
-# goes from -SLIDE_TOL to -3 SLIDE_TOL (a continuous blend: no jump in dc/dt that
-# a robot could not follow). A dead-ahead obstacle keeps the +90 degree roundabout.
-SLIDE_TOL = 0.1
+    return K.goal_step_kernel(_f64(centres), float(t), float(dt), params._packed,
+                                _f64(params.target))
 
 
 def obstacle_slide_sign(v_obs, to_goal):
@@ -407,12 +393,7 @@ def obstacle_slide_sign(v_obs, to_goal):
     barrier argument of Theorem 1 (ii) (v_j adds nothing to dJ/dt). We slide
     towards the goal: around a wall of balls, a fixed +90 degree sense can push a
     tube along the wall away from the gap and trap it (narrow passage)."""
-    along = np.einsum("kmd,kd->km", v_obs, to_goal)
-    scale = np.sqrt(np.einsum("kmd,kmd->km", v_obs, v_obs)) * np.sqrt(
-        np.einsum("kd,kd->k", to_goal, to_goal))[:, None]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        cos = np.where(scale > 0.0, along / scale, 0.0)
-    return np.clip(1.0 + (cos + SLIDE_TOL) / SLIDE_TOL, -1.0, 1.0)
+    return K.slide_sign_kernel(K.pad3(v_obs), K.pad3(to_goal))
 
 
 def repulsion_velocity(geom: Geometry, params: TubeParams, phi, to_goal, near=None):
@@ -425,37 +406,22 @@ def repulsion_velocity(geom: Geometry, params: TubeParams, phi, to_goal, near=No
     obstacles (``to_goal`` = eta - c, (n, d)).
     Barrier gaps are floored at gap_floor > 0 and m is built from the unit
     direction, so a crossed margin still pushes outward (DESIGN §3.3).
+    (kernels.obstacle_term / kernels.agent_term)
     """
     near_obs, near_agents = neighbourhoods(geom, params.r_max) if near is None else near
-    floor = params.gap_floor
-    obs_gap, agent_gap = safety_gaps(geom, params.r_min)
-
-    # obstacles: alpha_j = 1/(||c - o|| - r_o) - 1/r_max  (>= 0 inside N_o)
-    surface = np.maximum(geom.obs_dist - geom.obs_radius, floor[:, None])
-    alpha = np.where(near_obs, 1.0 / surface - 1.0 / params.r_max[:, None], 0.0)
-    gap = np.maximum(np.where(near_obs, obs_gap, 1.0), floor[:, None])
-    reach = np.maximum(geom.obs_dist, floor[:, None])
-    m_obs = geom.obs_unit * (reach / gap**3)[..., None]                       # eq. m_obs
-    v_obs = tangential(m_obs)
-    v_obs = v_obs * obstacle_slide_sign(v_obs, to_goal)[..., None]
-    normal = np.einsum("kmd,km->kd", params.h2[:, None, None] * m_obs, alpha)
-    slide = np.einsum("kmd,km->kd", params.h3[:, None, None] * v_obs, alpha)
-
-    # agents: beta_kl = 1/||c_k - c_l|| - 1/r_max,kl  (>= 0 inside N_a)
-    r_max_kl = params.r_max[:, None] + params.r_max[None, :]
-    dist = np.maximum(geom.agent_dist, floor[:, None])
-    beta = np.where(near_agents, 1.0 / dist - 1.0 / r_max_kl, 0.0)
-    gap = np.maximum(np.where(near_agents, agent_gap, 1.0), floor[:, None])
-    m_agent = geom.agent_unit * (dist / gap**3)[..., None]                    # eq. m_agent
-    weight = beta * phi
-    normal += np.einsum("kld,kl->kd", params.hhat2[:, None, None] * m_agent, weight)
-    slide += np.einsum("kld,kl->kd", params.hhat3[:, None, None] * tangential(m_agent), weight)
-    return normal + slide
+    dim = params.dim
+    out = K.repulsion_geometry_kernel(
+        _f64(geom.agent_dist), K.pad3(geom.agent_unit), _f64(geom.obs_dist),
+        K.pad3(geom.obs_unit), _f64(geom.obs_radius),
+        np.ascontiguousarray(near_obs, dtype=np.bool_),
+        np.ascontiguousarray(near_agents, dtype=np.bool_), _f64(phi), K.pad3(to_goal),
+        params._packed, dim)
+    return out[:, :dim]
 
 
 def centre_shares(phi, t, params: TubeParams):
     """Shares used in the centre dynamics: phi, with arrived agents' rows zeroed
-    when ``hold_after_arrival`` (see TubeParams)."""
+    when ``hold_after_arrival`` (see TubeParams; in the kernels: ``arrived``)."""
     if not params.hold_after_arrival:
         return phi
     return phi * (t < params.t_c)[:, None]
@@ -475,10 +441,8 @@ def centre_velocity(centres, t, params: TubeParams, obstacles: Obstacles):
 # --------------------------------------------------------------------------
 def cap_speed(velocity, cap):
     """Scale each row of ``velocity`` (n, d) down to norm <= cap (n,)."""
-    norm = np.sqrt(np.einsum("kd,kd->k", velocity, velocity))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        scale = np.where(norm > cap, cap / norm, 1.0)
-    return velocity * scale[:, None]
+    velocity = _f64(velocity)
+    return K.cap_speed_kernel(velocity, _vec(cap, velocity.shape[0]))
 
 
 def limit_displacement(displacement, geom: Geometry, params: TubeParams):
@@ -494,28 +458,17 @@ def limit_displacement(displacement, geom: Geometry, params: TubeParams):
 
     Returns (limited displacement, capped (n,) bool).
     """
-    theta = params.gap_fraction
-    obs_gap, agent_gap = safety_gaps(geom, params.r_min)
-    approach_obs = -np.einsum("kmd,kd->km", geom.obs_unit, displacement)
-    approach_agents = -np.einsum("kld,kd->kl", geom.agent_unit, displacement)
-    allow_obs = theta * np.maximum(obs_gap, 0.0)
-    allow_agents = 0.5 * theta * np.maximum(agent_gap, 0.0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio_obs = np.where(geom.obs_mask & (approach_obs > allow_obs),
-                             allow_obs / approach_obs, np.inf)
-        ratio_agents = np.where(approach_agents > allow_agents,
-                                allow_agents / approach_agents, np.inf)
-    np.fill_diagonal(ratio_agents, np.inf)
-    scale = np.minimum(1.0, np.minimum(ratio_obs.min(axis=1, initial=np.inf),
-                                       ratio_agents.min(axis=1, initial=np.inf)))
-    length = np.sqrt(np.einsum("kd,kd->k", displacement, displacement)) * scale
-    with np.errstate(divide="ignore", invalid="ignore"):
-        scale = np.where(length > params.max_step, scale * params.max_step / length, scale)
-    return displacement * scale[:, None], scale < 1.0
+    dim = params.dim
+    out, capped = K.limit_geometry_kernel(
+        K.pad3(displacement), _f64(geom.agent_dist), K.pad3(geom.agent_unit),
+        _f64(geom.obs_dist), K.pad3(geom.obs_unit), _f64(geom.obs_radius),
+        np.ascontiguousarray(geom.obs_mask, dtype=np.bool_), params._packed,
+        float(params.gap_fraction))
+    return out[:, :dim], capped
 
 
 def step_tubes(centres, t: float, dt: float, params: TubeParams, obstacles: Obstacles,
-               substeps: int = 1):
+               substeps: int = 1, neighbour_search: str = "auto"):
     """Advance all tube centres from t to t + dt (obstacles frozen over the step).
 
     Each of ``substeps`` sub-steps of length h uses Lie operator splitting:
@@ -526,31 +479,41 @@ def step_tubes(centres, t: float, dt: float, params: TubeParams, obstacles: Obst
     ``limit_displacement`` (DESIGN §3.3).  A sub-step that starts with a
     crossed margin is counted in ``StepReport.violations``.
 
-    Returns (new centres (n, d), StepReport).
+    ``neighbour_search``: "auto" (all pairs for small n, a uniform grid for
+    large n), "pairs" or "grid"; the result does not depend on it.
+
+    Returns (new centres (n, d), StepReport).  (kernels.advance_tubes)
     """
-    centres = np.array(centres, dtype=float)
-    h = dt / substeps
-    capped = np.zeros(params.n, dtype=bool)
-    violations = 0
-    min_obs_gap = np.inf
-    min_agent_gap = np.inf
-    for i in range(substeps):
-        t_i = t + i * h
-        geom = geometry(centres, obstacles)
-        near = neighbourhoods(geom, params.r_max)
-        obs_gap, agent_gap = safety_gaps(geom, params.r_min)
-        violations += int((obs_gap <= 0.0).sum()) + int(np.triu(agent_gap <= 0.0, 1).sum())
-        min_obs_gap = min(min_obs_gap, float(obs_gap.min(initial=np.inf)))
-        min_agent_gap = min(min_agent_gap, float(agent_gap.min(initial=np.inf)))
-        phi = pairwise_shares(params.social, params.t_c, t_i, params.b, params.literal_sif)
-        avoid = repulsion_velocity(geom, params, centre_shares(phi, t_i, params),
-                                   params.target - centres, near)
-        pushed = centres + h * cap_speed(avoid, params.max_avoid_speed)
-        displacement = goal_step_exact(pushed, t_i, h, params) - centres
-        displacement, capped_i = limit_displacement(displacement, geom, params)
-        capped |= capped_i
-        centres = centres + displacement
-    return centres, StepReport(capped, violations, min_obs_gap, min_agent_gap)
+    c = K.pad3(np.array(centres, dtype=float))
+    obs_pos, obs_rad, obs_mask = _obstacle_arrays(obstacles)
+    capped, violations, min_obs, min_agents = K.step_tubes_kernel(
+        c, float(t), float(dt), int(substeps), params._packed, params._target3, params.dim,
+        bool(params.literal_sif), bool(params.hold_after_arrival), float(params.gap_fraction),
+        obs_pos, obs_rad, obs_mask, _skin(params), _use_grid(neighbour_search, params.n))
+    return c[:, :params.dim].copy(), StepReport(capped, int(violations), float(min_obs),
+                                                float(min_agents))
+
+
+def tube_radii_at(centres, t: float, params: TubeParams, obstacles: Obstacles,
+                  neighbour_search: str = "auto"):
+    """Radii r(t) of all tubes for these centres (eq. rad_sol), without a Geometry."""
+    obs_pos, obs_rad, obs_mask = _obstacle_arrays(obstacles)
+    return K.radii_kernel(K.pad3(centres), float(t), params._packed, params.dim,
+                          bool(params.literal_sif), obs_pos, obs_rad, obs_mask,
+                          _use_grid(neighbour_search, params.n))
+
+
+def _use_grid(neighbour_search: str, n: int) -> bool:
+    if neighbour_search == "auto":
+        return K.use_grid_for(n)
+    if neighbour_search not in ("pairs", "grid"):
+        raise ValueError("neighbour_search must be 'auto', 'pairs' or 'grid'")
+    return neighbour_search == "grid"
+
+
+def _skin(params: TubeParams) -> float:
+    """Verlet-list skin: half the largest r_max (see kernels, 'Neighbour search')."""
+    return 0.5 * float(params.r_max.max(initial=0.0))
 
 
 class TubeSystem:
@@ -560,7 +523,8 @@ class TubeSystem:
     centres, obstacles and shares, evaluated by ``radii(obstacles)``.
     """
 
-    def __init__(self, params: TubeParams, starts, t0: float = 0.0, substeps: int = 1):
+    def __init__(self, params: TubeParams, starts, t0: float = 0.0, substeps: int = 1,
+                 neighbour_search: str = "auto"):
         self.params = params
         self.centres = np.array(starts, dtype=float)          # c(0) = s (eq. cen_dynamic)
         if self.centres.shape != params.target.shape:
@@ -569,6 +533,7 @@ class TubeSystem:
         self.steps = 0
         self.t = float(t0)
         self.substeps = int(substeps)
+        self.neighbour_search = neighbour_search
 
     def shares(self, t: float | None = None):
         p = self.params
@@ -576,11 +541,11 @@ class TubeSystem:
 
     def radii(self, obstacles: Obstacles):
         """r(t) for the current centres (eq. rad_sol)."""
-        return tube_radii(geometry(self.centres, obstacles), self.params, self.shares())
+        return tube_radii_at(self.centres, self.t, self.params, obstacles, self.neighbour_search)
 
     def step(self, dt: float, obstacles: Obstacles) -> StepReport:
         self.centres, report = step_tubes(self.centres, self.t, dt, self.params, obstacles,
-                                          self.substeps)
+                                          self.substeps, self.neighbour_search)
         self.steps += 1
         self.t = self.t0 + self.steps * dt      # no drift from repeated additions
         return report

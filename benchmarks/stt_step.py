@@ -1,0 +1,200 @@
+"""STT policy compute time per env step for all agents (tube synthesis + control).
+
+    python benchmarks/stt_step.py [--steps 300] [--scale] [--out docs/benchmarks/stt.md]
+
+Runs the real policy (``make_policy("stt", env)``) on real observations of
+``random_swap`` (2D: ``nav2d_v0``, order-1 robots; 3D: ``nav3d_v0``, order-2
+UAVs) and times every ``policy.act(obs)`` call; the env is stepped in between
+(physics is not timed). n = 5, 10, 20 (and 100, 1000 with ``--scale``).
+
+Two figures per row:
+
+* ``act``: the whole ``policy.act(obs)`` -- PettingZoo dict of observations in,
+  dict of actions out (unpacking, obstacle extraction, tube synthesis, control,
+  diagnostics);
+* ``kernel``: only the compiled step (radii, control, tube advance with its
+  sub-steps, diagnostics) inside ``act`` -- the quantity the paper's Table 2
+  reports (their MATLAB loop over the agents).
+
+The first ``--warmup`` steps (JIT load) are not timed. Medians are quoted
+because the machine is shared; mean +- std are printed too. Writes
+``docs/benchmarks/stt.md``.
+"""
+from __future__ import annotations
+
+import argparse
+import platform
+import statistics
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from policies import make_policy
+from stt_env import nav2d_v0, nav3d_v0
+
+# Paper Table 2 (MATLAB, their machine), ms per step for all agents.
+PAPER_MS = {2: {5: 0.06, 10: 0.18, 20: 0.86}, 3: {5: 0.06, 10: 0.16, 20: 0.64}}
+GOALS_US = {20: 10.0, 1000: 300.0}       # issue 6: <= 10 us at n = 20, <= 0.3 ms at n = 1000 (2D)
+
+# Pure-numpy STTPolicy.act (the implementation before the numba kernels), measured
+# on the development machine with this script (median us of act; 200 steps for
+# n <= 100, 8 steps for n = 1000). The numpy path no longer exists (one
+# implementation + the oracle), so these figures are quoted, not re-measured.
+NUMPY_BEFORE_US: dict[tuple[int, int], float] = {
+    (2, 5): 1459.0, (2, 10): 1884.0, (2, 20): 1792.0, (2, 100): 11977.0, (2, 1000): 976908.0,
+    (3, 5): 1894.0, (3, 10): 1915.0, (3, 20): 2219.0, (3, 100): 17269.0, (3, 1000): 2298554.0,
+}
+
+
+def _kernel_timer():
+    """Wrap kernels.policy_step (looked up by the policy at call time) with a timer."""
+    try:
+        from policies.stt import kernels
+    except ImportError:
+        return None, None
+    original = kernels.policy_step
+    samples: list[float] = []
+
+    def timed(*args):
+        t0 = time.perf_counter()
+        out = original(*args)
+        samples.append(time.perf_counter() - t0)
+        return out
+
+    kernels.policy_step = timed
+    return samples, lambda: setattr(kernels, "policy_step", original)
+
+
+def measure(mod, n: int, steps: int, warmup: int, seed: int = 0):
+    env = mod.parallel_env(scenario="random_swap", n_agents=n)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        policy = make_policy("stt", env)
+        obs, infos = env.reset(seed=seed)
+        policy.reset(obs, infos)
+    kernel_samples, restore = _kernel_timer()
+    act_samples: list[float] = []
+    try:
+        done = 0
+        while done < steps + warmup:
+            if not env.agents:
+                obs, infos = env.reset(seed=seed)
+                policy.reset(obs, infos)
+            t0 = time.perf_counter()
+            actions = policy.act(obs)
+            elapsed = time.perf_counter() - t0
+            if done >= warmup:
+                act_samples.append(elapsed)
+            elif kernel_samples is not None:
+                kernel_samples.clear()
+            obs, _, _, _, _ = env.step(actions)
+            done += 1
+    finally:
+        if restore is not None:
+            restore()
+    return np.array(act_samples) * 1e6, (np.array(kernel_samples) * 1e6 if kernel_samples else None)
+
+
+def _fmt(us):
+    return f"{us.mean() / 1e3:.4f} ± {us.std() / 1e3:.4f}", float(np.median(us))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--steps", type=int, default=300, help="timed steps per (dim, n)")
+    ap.add_argument("--warmup", type=int, default=20)
+    ap.add_argument("--scale", action="store_true", help="also n = 100 and 1000")
+    ap.add_argument("--dims", default="2,3")
+    ap.add_argument("--ns", default=None, help="comma list overriding the n values")
+    ap.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "docs" / "benchmarks" / "stt.md"))
+    ap.add_argument("--no-write", action="store_true")
+    args = ap.parse_args()
+    ns = [5, 10, 20] + ([100, 1000] if args.scale else [])
+    if args.ns:
+        ns = [int(x) for x in args.ns.split(",")]
+    dims = [int(x) for x in args.dims.split(",")]
+
+    header = (f"{'dim':>3} {'n':>5} | {'act mean ± std (ms)':>22} {'act med (us)':>12} | "
+              f"{'kernel med (us)':>15} | {'paper (ms)':>10} {'paper/act':>9} {'paper/kernel':>12} | "
+              f"{'numpy before (us)':>17}")
+    print(header)
+    print("-" * len(header))
+    rows = []
+    for dim in dims:
+        mod = nav2d_v0 if dim == 2 else nav3d_v0
+        for n in ns:
+            steps = args.steps if n <= 100 else max(50, args.steps // 3)
+            act_us, kernel_us = measure(mod, n, steps, args.warmup)
+            mean_std, act_med = _fmt(act_us)
+            kern_med = float(np.median(kernel_us)) if kernel_us is not None and len(kernel_us) else float("nan")
+            paper = PAPER_MS[dim].get(n)
+            before = NUMPY_BEFORE_US.get((dim, n))
+            row = dict(dim=dim, n=n, mean_std=mean_std, act_med=act_med, kern_med=kern_med,
+                       paper=paper, before=before)
+            rows.append(row)
+            paper_s = f"{paper:10.2f}" if paper else f"{'-':>10}"
+            r_act = f"{paper * 1e3 / act_med:9.1f}" if paper else f"{'-':>9}"
+            r_ker = f"{paper * 1e3 / kern_med:12.1f}" if paper else f"{'-':>12}"
+            before_s = f"{before:17.0f}" if before else f"{'-':>17}"
+            print(f"{dim:>3} {n:>5} | {mean_std:>22} {act_med:12.1f} | {kern_med:15.1f} | "
+                  f"{paper_s} {r_act} {r_ker} | {before_s}", flush=True)
+
+    if args.no_write:
+        return
+    lines = [
+        "# STT policy step time",
+        "",
+        "Compute time of the analytic STT policy per env step for **all agents** (tube",
+        "synthesis: radii, centre dynamics with 4 sub-steps, neighbour search; plus",
+        "closed-form control and diagnostics), excluding physics, on `random_swap`",
+        "(2D order-1 robots, 3D order-2 UAVs), real observations, env stepped in between.",
+        "",
+        "* **act**: the whole `policy.act(obs)` (PettingZoo dicts in and out);",
+        "* **kernel**: the compiled step inside it (`policies.stt.kernels.policy_step`),",
+        "  the quantity comparable with the paper's Table 2 (MATLAB, their machine).",
+        "* ratios are paper / ours (> 1: we are faster).",
+        "",
+        f"Command: `python benchmarks/stt_step.py{' --scale' if args.scale else ''}` "
+        f"({args.steps} timed steps after {args.warmup} warm-up steps; medians, the machine is shared).",
+        "",
+        "| dim | n | act mean ± std (ms) | act median (µs) | kernel median (µs) | paper (ms) "
+        "| paper / act | paper / kernel | numpy before (µs) |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        paper = r["paper"]
+        r_act = f"{paper * 1e3 / r['act_med']:.1f}×" if paper else "–"
+        r_ker = f"{paper * 1e3 / r['kern_med']:.1f}×" if paper else "–"
+        before = f"{r['before']:.0f}" if r["before"] else "–"
+        lines.append(
+            f"| {r['dim']}D | {r['n']} | {r['mean_std']} | {r['act_med']:.1f} | {r['kern_med']:.1f} | "
+            f"{paper if paper else '–'} | {r_act} | {r_ker} | {before} |")
+    lines += [
+        "",
+        f"Goals (issue 6): kernel ≤ {GOALS_US[20]:.0f} µs at n = 20 (2D and 3D), ≤ "
+        f"{GOALS_US[1000] / 1e3:.1f} ms at n = 1000 in 2D. \"numpy before\" is the pure-numpy",
+        "`STTPolicy.act` that preceded the kernels (same script, same machine, quoted).",
+        "The gap between *act* and *kernel* is the PettingZoo dict interface (stacking n",
+        "observation vectors, building the dict of n actions): about 0.3 µs per agent here.",
+        "",
+        f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
+        f"numpy {np.__version__}" + _numba_version() + ".",
+        "",
+    ]
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text("\n".join(lines))
+    print(f"wrote {args.out}")
+
+
+def _numba_version() -> str:
+    try:
+        import numba
+        return f", numba {numba.__version__}"
+    except ImportError:
+        return ""
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,77 @@
+"""Slow, readable per-agent reference of the STT controller (test oracle).
+
+Eq. Control_ras agent by agent and coordinate by coordinate, with the
+discrete-time safeguards of DESIGN §3.5-3.6 (body-shrunk funnel, error clip,
+one-step overshoot limits, velocity limit for order 2, scaling into the action
+box).  Same contract as ``control.stt_control``; never use it on a hot path.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["control_reference"]
+
+
+def _eps(e, delta):
+    e = min(max(e, -(1.0 - delta)), 1.0 - delta)
+    return math.log((1.0 + e) / (1.0 - e)), e
+
+
+def _into_box(u, low, high):
+    scale = 1.0
+    for ui, lo, hi in zip(u, low, high):
+        if ui > hi:
+            scale = min(scale, hi / ui)
+        elif ui < lo:
+            scale = min(scale, lo / ui)
+    scale = max(scale, 0.0)
+    return [scale * ui for ui in u], scale < 1.0
+
+
+def control_reference(order, y, x2, centre, radius, body_radius, t, dt, action_low, action_high,
+                      kappa1, kappa2, p, q, mu, delta=1e-3, velocity_limit=None):
+    """Returns a dict of the ControlResult fields (arrays over agents)."""
+    n, dim = np.shape(y)
+    per = lambda a, k, i: float(np.asarray(a, float)[k] if np.ndim(a) == 1 else np.asarray(a, float)[k, i])
+    out = {key: [] for key in ("action", "r2", "error_ratio", "body_error", "left_tube",
+                               "left_funnel", "saturated", "overshoot_limited")}
+    for k in range(n):
+        offset = [float(y[k][i]) - float(centre[k][i]) for i in range(dim)]
+        distance = math.sqrt(sum(o * o for o in offset))
+        room = float(radius[k]) - float(body_radius[k])
+        e = distance / room if room > 0.0 else math.inf          # funnel on r - rho
+        eps, _ = _eps(e, delta)
+        gain = min(float(kappa1[k]) * eps, 1.0 / dt)              # |r2| dt <= ||y - c||
+        overshoot = float(kappa1[k]) * eps > 1.0 / dt
+        r2 = [-gain * o for o in offset]
+        left_funnel = False
+        if int(order[k]) == 2:
+            speed = math.sqrt(sum(v * v for v in r2))
+            limit = math.inf if velocity_limit is None else float(velocity_limit[k])
+            shrink = limit / speed if speed > limit else 1.0
+            u = []
+            for i in range(dim):
+                gamma = (per(p, k, i) - per(q, k, i)) * math.exp(-per(mu, k, i) * t) + per(q, k, i)
+                error = float(x2[k][i]) - r2[i] * shrink
+                e2_raw = error / gamma
+                eps2, e2 = _eps(e2_raw, delta)
+                ui = -float(kappa2[k]) * 4.0 / (gamma * (1.0 - e2 * e2)) * eps2
+                bound = abs(error) / dt                            # one-step limit
+                if abs(ui) > bound:
+                    overshoot = True
+                u.append(min(max(ui, -bound), bound))
+                left_funnel = left_funnel or abs(e2_raw) >= 1.0
+            action, saturated = _into_box(u, action_low[k], action_high[k])
+        else:
+            action, saturated = _into_box(r2, action_low[k], action_high[k])
+        out["action"].append(action)
+        out["r2"].append(r2)
+        out["error_ratio"].append(distance / float(radius[k]))
+        out["body_error"].append(e)
+        out["left_tube"].append(e >= 1.0)
+        out["left_funnel"].append(left_funnel)
+        out["saturated"].append(saturated)
+        out["overshoot_limited"].append(overshoot)
+    return {key: np.array(value) for key, value in out.items()}

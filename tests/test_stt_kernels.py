@@ -1,0 +1,203 @@
+"""The compiled STT kernels (policies/stt/kernels.py) against the slow oracles
+(tubes_reference.py, control_reference.py), and the neighbour search: a uniform
+grid gives bitwise the same results as all pairs."""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from policies.stt import kernels as K
+from policies.stt import tubes as T
+from policies.stt import tubes_reference as R
+from policies.stt.control import stt_control
+from policies.stt.control_reference import control_reference
+
+TOL = 1e-9
+
+
+def _random_case(rng, n, dim, slots, literal=False, hold=True, crowd=1.5):
+    centres = rng.uniform(-crowd, crowd, (n, dim))
+    positions = rng.uniform(-2.5, 2.5, (n, slots, dim))
+    radii = rng.uniform(0.05, 0.4, (n, slots))
+    mask = rng.random((n, slots)) < 0.7
+    r_min = rng.uniform(0.2, 0.4, n)
+    r_max = r_min + rng.uniform(0.1, 0.4, n)
+    params = T.TubeParams(target=rng.uniform(-3, 3, (n, dim)), t_c=rng.uniform(1, 10, n),
+                          social=rng.uniform(0.05, 0.95, n), h1=rng.uniform(0.2, 2.0, n),
+                          h2=rng.uniform(0.1, 1, n), h3=rng.uniform(0.1, 1, n),
+                          hhat2=rng.uniform(0.01, 1, n), hhat3=rng.uniform(0.01, 1, n),
+                          r_min=r_min, r_max=r_max, nu=50 / r_max,
+                          b=rng.choice([0.0, 0.3, 1.0], n), literal_sif=literal,
+                          hold_after_arrival=hold,
+                          max_avoid_speed=rng.choice([np.inf, 2.0], n))
+    return centres, T.Obstacles(positions, radii, mask), params
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("literal", [False, True])
+@pytest.mark.parametrize("hold", [True, False])
+@pytest.mark.parametrize("seed", range(6))
+def test_step_and_radii_match_oracle(dim, literal, hold, seed):
+    """One env step (3 sub-steps) and the radii, crowded box with obstacles, times
+    before and after the t_c's (so shares decay and arrived tubes hold)."""
+    rng = np.random.default_rng(1000 * dim + 10 * seed + literal + 2 * hold)
+    n, slots = int(rng.integers(2, 8)), int(rng.integers(0, 4))
+    centres, obstacles, params = _random_case(rng, n, dim, slots, literal, hold)
+    for t in (0.0, float(rng.uniform(1, 10)), 12.0):
+        np.testing.assert_allclose(T.tube_radii_at(centres, t, params, obstacles),
+                                   R.radii_reference(centres, t, params, obstacles),
+                                   atol=TOL, rtol=0)
+        fast, rep_f = T.step_tubes(centres, t, 0.02, params, obstacles, substeps=3)
+        slow, rep_s = R.step_reference(centres, t, 0.02, params, obstacles, substeps=3)
+        np.testing.assert_allclose(fast, slow, atol=TOL, rtol=0)
+        assert np.array_equal(rep_f.capped, rep_s.capped)
+        assert rep_f.violations == rep_s.violations
+        assert rep_f.min_agent_gap == pytest.approx(rep_s.min_agent_gap, abs=TOL)
+        assert rep_f.min_obstacle_gap == pytest.approx(rep_s.min_obstacle_gap, abs=TOL)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_trajectory_through_t_c_matches_oracle(dim):
+    """60 env steps across the t_c of every agent, state fed back each step."""
+    rng = np.random.default_rng(7 + dim)
+    n = 5
+    centres, obstacles, params = _random_case(rng, n, dim, 2, crowd=3.0)
+    params = T.TubeParams(**{**{f: getattr(params, f) for f in (
+        "target", "social", "h1", "h2", "h3", "hhat2", "hhat3", "r_min", "r_max", "nu", "b")},
+        "t_c": rng.uniform(0.3, 0.9, n), "max_avoid_speed": 3.0})
+    fast, slow = centres.copy(), centres.copy()
+    for step in range(60):
+        t = step * 0.02
+        fast, rep_f = T.step_tubes(fast, t, 0.02, params, obstacles, substeps=4)
+        slow, rep_s = R.step_reference(slow, t, 0.02, params, obstacles, substeps=4)
+        np.testing.assert_allclose(fast, slow, atol=TOL, rtol=0)
+        assert np.array_equal(rep_f.capped, rep_s.capped) and rep_f.violations == rep_s.violations
+
+
+@pytest.mark.parametrize("order", [1, 2, "mixed"])
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("seed", range(5))
+def test_control_matches_oracle(order, dim, seed):
+    """eq. Control_ras with every safeguard: inside, near and outside the tube,
+    r below the body radius, saturated boxes, order 2 with a velocity limit."""
+    rng = np.random.default_rng(100 * seed + dim + (0 if order == "mixed" else order))
+    n = 12
+    orders = (rng.integers(1, 3, n) if order == "mixed" else np.full(n, order))
+    centre = rng.normal(size=(n, dim))
+    radius = rng.uniform(0.05, 1.0, n)
+    rho = rng.uniform(0.0, 0.5, n)
+    direction = rng.normal(size=(n, dim))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    y = centre + direction * (rng.uniform(0, 1.5, n) * np.maximum(radius - rho, 1e-3))[:, None]
+    x2 = rng.normal(scale=3.0, size=(n, dim))
+    bound = rng.uniform(0.5, 20.0, (n, 1)) * np.ones(dim)
+    q = rng.uniform(0.5, 2.0, n)
+    p = q[:, None] + rng.uniform(0.1, 3.0, (n, dim))
+    mu = rng.uniform(0.1, 1.0, n)
+    args = (orders, y, x2, centre, radius, rho, float(rng.uniform(0, 5)), 0.02, -bound, bound,
+            rng.uniform(0.5, 30.0, n), rng.uniform(0.5, 10.0, n), p, q, mu, 1e-3,
+            rng.uniform(0.5, 5.0, n))
+    fast = stt_control(*args)
+    slow = control_reference(*args)
+    for key in ("action", "r2", "error_ratio", "body_error"):
+        np.testing.assert_allclose(getattr(fast, key), slow[key], atol=TOL, rtol=1e-12)
+    for key in ("left_tube", "left_funnel", "saturated", "overshoot_limited"):
+        assert np.array_equal(getattr(fast, key), slow[key]), key
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_grid_and_all_pairs_are_identical(dim):
+    """Neighbour lists by uniform grid and by all pairs: bitwise equal steps, radii,
+    reports and neighbour lists (n = 150, crowded, with obstacles)."""
+    rng = np.random.default_rng(dim)
+    n = 150
+    centres, obstacles, params = _random_case(rng, n, dim, 3, crowd=4.0 if dim == 2 else 2.5)
+    for t in (0.0, 5.0, 11.0):
+        a, rep_a = T.step_tubes(centres, t, 0.02, params, obstacles, 4, neighbour_search="grid")
+        b, rep_b = T.step_tubes(centres, t, 0.02, params, obstacles, 4, neighbour_search="pairs")
+        assert np.array_equal(a, b)
+        assert np.array_equal(rep_a.capped, rep_b.capped)
+        assert (rep_a.violations, rep_a.min_agent_gap, rep_a.min_obstacle_gap) == \
+            (rep_b.violations, rep_b.min_agent_gap, rep_b.min_obstacle_gap)
+        assert np.array_equal(T.tube_radii_at(centres, t, params, obstacles, "grid"),
+                              T.tube_radii_at(centres, t, params, obstacles, "pairs"))
+    c3 = K.pad3(centres)
+    for skin in (0.0, 0.3):
+        grid = K.build_neighbour_list(c3, dim, params.r_max.copy(), skin, True)
+        pairs = K.build_neighbour_list(c3, dim, params.r_max.copy(), skin, False)
+        assert np.array_equal(grid[0], pairs[0])
+        assert np.array_equal(grid[1][:grid[0][-1]], pairs[1][:pairs[0][-1]])
+    radii = T.tube_radii_at(centres, 0.0, params, obstacles)
+    assert K.min_pair_gap(c3, dim, radii, True) == K.min_pair_gap(c3, dim, radii, False)
+
+
+def _policy_run(mod, n, steps, grid=None, seed=0, **kw):
+    from policies import make_policy
+    env = mod.parallel_env(scenario="random_swap", n_agents=n, **kw)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        pol = make_policy("stt", env)
+        obs, infos = env.reset(seed=seed)
+        pol.reset(obs, infos)
+    if grid is not None:
+        pol._k_fpar[K.F_USE_GRID] = float(grid)
+    out = []
+    for _ in range(steps):
+        if not env.agents:
+            break
+        actions = pol.act(obs)
+        out.append((np.array([actions[a] for a in env.possible_agents if a in actions]),
+                    pol.tubes[0], pol.tubes[1]))
+        obs, *_ = env.step(actions)
+    return out, pol
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_policy_grid_and_all_pairs_identical(dim):
+    from stt_env import nav2d_v0, nav3d_v0
+    mod = nav2d_v0 if dim == 2 else nav3d_v0
+    grid, pg = _policy_run(mod, 60, 60, grid=True)
+    pairs, pp = _policy_run(mod, 60, 60, grid=False)
+    for (a1, c1, r1), (a2, c2, r2) in zip(grid, pairs):
+        assert np.array_equal(a1, a2) and np.array_equal(c1, c2) and np.array_equal(r1, r2)
+    assert pg.diagnostics.summary() == pp.diagnostics.summary()
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_policy_step_matches_oracles(dim):
+    """STTPolicy.act (one compiled call) = radii_reference + control_reference +
+    step_reference on the same observations, with moving obstacles (2D) / order 2 (3D)."""
+    from policies import make_policy
+    from stt_env import nav2d_v0, nav3d_v0
+    mod = nav2d_v0 if dim == 2 else nav3d_v0
+    env = mod.parallel_env(scenario="random_swap", n_agents=6, n_obstacles=2 if dim == 2 else 0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        pol = make_policy("stt", env)
+        obs, infos = env.reset(seed=3)
+        pol.reset(obs, infos)
+    p, cfg = pol.params, pol.config
+    for step in range(80):
+        if not env.agents:
+            break
+        c, t = pol.system.centres.copy(), pol.system.t
+        views = pol.layout.unpack(np.stack([obs[a] for a in pol.agents]).astype(float))
+        mask = views["obs_mask"] > 0.5
+        obstacles = T.Obstacles(views["pos"][:, None, :] + views["obs_rel_pos"],
+                                views["obs_radius"], mask)
+        radii = R.radii_reference(c, t, p, obstacles)
+        ctrl = control_reference(pol.order, views["pos"], views["vel"], c, radii,
+                                 pol.body_radius, t - pol.t_start, pol.dt, pol.action_low,
+                                 pol.action_high, cfg.kappa1, cfg.kappa2, pol.funnel_p,
+                                 pol.funnel_q, cfg.mu, cfg.error_clip, pol.velocity_cap)
+        new, _ = R.step_reference(c, t, pol.dt, p, obstacles, pol.system.substeps)
+        actions = pol.act(obs)
+        np.testing.assert_allclose(pol.tubes[1], radii, atol=TOL, rtol=0)
+        np.testing.assert_allclose(pol.last_control.action, ctrl["action"], atol=TOL, rtol=1e-12)
+        got = np.array([actions[a] for a in pol.agents])
+        np.testing.assert_allclose(got, ctrl["action"].astype(np.float32), atol=1e-6)
+        np.testing.assert_allclose(pol.system.centres, new, atol=TOL, rtol=0)
+        assert np.array_equal(pol.diagnostics.left_tube, ctrl["left_tube"])
+        obs, *_ = env.step(actions)
