@@ -87,35 +87,46 @@ def tube_certificate(times, positions, obstacle_pos, obstacle_radius, body_radiu
 
     ``centres (T, n, d)`` and ``radii (T, n)`` are the tubes at ``times[:T]``
     and are compared with ``positions[:T]`` (the outputs at the same instants).
+    Pairwise checks look only at pairs whose surfaces are less than one largest
+    radius apart (a uniform grid, :mod:`stt_env.spatial`; farther pairs cannot
+    intersect), so memory stays O(n) per step; the reported minimum gaps are
+    exact when below that radius and ``inf`` otherwise.
     """
-    T = centres.shape[0]
+    from .spatial import neighbours_within
+
+    T, n = centres.shape[0], centres.shape[1]
     t, y = times[:T], positions[:T]
-    n = centres.shape[1]
     # (i) tube inside the target ball from t_c on
     after = t[:, None] >= t_c[None, :] - 1e-9
     reach_margin = target_radius[None, :] - (np.linalg.norm(centres - target[None], axis=-1) + radii)
     reach_margin = np.where(after, reach_margin, np.inf)
-    # (ii) tubes off obstacles
-    if obstacle_pos.shape[1]:
-        d_ob = np.linalg.norm(centres[:, :, None, :] - obstacle_pos[:T, None, :, :], axis=-1)
-        obs_gap = (d_ob - obstacle_radius[None, None, :] - radii[:, :, None]).min(axis=2)
-    else:
-        obs_gap = np.full((T, n), np.inf)
-    # (iii) tubes pairwise disjoint
-    if n > 1:
-        iu = np.triu_indices(n, 1)
-        d_cc = np.linalg.norm(centres[:, :, None, :] - centres[:, None, :, :], axis=-1)
-        tube_gap = (d_cc - radii[:, :, None] - radii[:, None, :])[:, iu[0], iu[1]].min(axis=1)
-    else:
-        tube_gap = np.full(T, np.inf)
     # Theorem 2: output (and whole body, DESIGN §3.5) inside its tube
     err = np.linalg.norm(y - centres, axis=-1)
     norm_err = err / np.maximum(radii, 1e-300)
     body_margin = radii - err - body_radius[None, :]
+    # (ii) tubes off obstacles and (iii) tubes pairwise disjoint, step by step
+    obs_gap, tube_gap = np.inf, np.inf
+    r_big = float(radii.max()) if radii.size else 0.0
+    o_big = float(obstacle_radius.max()) if obstacle_radius.size else 0.0
+    for k in range(T):
+        c = np.ascontiguousarray(centres[k])
+        if n > 1:
+            off, idx, dist = neighbours_within(c, c, 3 * r_big, 3 * r_big)
+            rows = np.repeat(np.arange(n), np.diff(off))
+            pair = idx > rows
+            if pair.any():
+                tube_gap = min(tube_gap, float((dist[pair] - radii[k, rows[pair]]
+                                                - radii[k, idx[pair]]).min()))
+        if obstacle_pos.shape[1]:
+            o = np.ascontiguousarray(obstacle_pos[k])
+            off, idx, dist = neighbours_within(c, o, 2 * r_big + o_big, 2 * r_big + o_big)
+            rows = np.repeat(np.arange(n), np.diff(off))
+            if idx.size:
+                obs_gap = min(obs_gap, float((dist - obstacle_radius[idx] - radii[k, rows]).min()))
     checks = {
         "reach_stay": bool(reach_margin.min() >= -tol),
-        "avoid_obstacles": bool(obs_gap.min() > -tol),
-        "tubes_disjoint": bool(tube_gap.min() > -tol),
+        "avoid_obstacles": bool(obs_gap > -tol),
+        "tubes_disjoint": bool(tube_gap > -tol),
         "radius_positive": bool(radii.min() > 0),
         "output_in_tube": bool(norm_err.max() <= 1.0 + tol),
         "body_in_tube": bool(body_margin.min() >= -tol),
@@ -125,8 +136,8 @@ def tube_certificate(times, positions, obstacle_pos, obstacle_radius, body_radiu
         "failed": [k for k, ok in checks.items() if not ok],
         **checks,
         "min_reach_margin": float(reach_margin.min()),
-        "min_tube_obstacle_gap": float(obs_gap.min()),
-        "min_tube_gap": float(tube_gap.min()),
+        "min_tube_obstacle_gap": float(obs_gap),
+        "min_tube_gap": float(tube_gap),
         "min_radius": float(radii.min()),
         "max_normalised_error": float(norm_err.max()),
         "min_body_margin": float(body_margin.min()),
