@@ -23,8 +23,8 @@ from stt_env import nav2d_v0, nav3d_v0
 GOAL = 100_000  # agent-steps/s at n = 20 in 2D (issue: environment)
 
 
-def measure(mod, n: int, steps: int, repeats: int) -> float:
-    env = mod.parallel_env(scenario="random_swap", n_agents=n, max_cycles=10**9)
+def measure(mod, n: int, steps: int, repeats: int, **env_kw) -> float:
+    env = mod.parallel_env(scenario="random_swap", n_agents=n, max_cycles=10**9, **env_kw)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     d = env.unwrapped.dim

@@ -67,8 +67,8 @@ def _kernel_timer():
     return samples, lambda: setattr(kernels, "policy_step", original)
 
 
-def measure(mod, n: int, steps: int, warmup: int, seed: int = 0):
-    env = mod.parallel_env(scenario="random_swap", n_agents=n)
+def measure(mod, n: int, steps: int, warmup: int, seed: int = 0, **env_kw):
+    env = mod.parallel_env(scenario="random_swap", n_agents=n, **env_kw)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         policy = make_policy("stt", env)

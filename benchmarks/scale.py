@@ -1,0 +1,134 @@
+"""Speed and scale in one run on one machine: STT step time, env throughput and
+the PettingZoo MPE ``simple_spread`` peer, against n.
+
+    python benchmarks/scale.py [--steps 200] [--repeats 3]
+
+* STT: compute time of ``policy.act`` and of the compiled step inside it
+  (median µs) for n = 5, 10, 20, 100, 1000 in 2D and 3D (``benchmarks/stt_step.py``).
+* Env: agent-steps/s with random actions (median of repeats,
+  ``benchmarks/env_throughput.py``).
+* Peer: MPE ``simple_spread_v3`` (package ``mpe2``) at n = 5, 10, 20 when it
+  installs, same protocol; ratio ours / peer.
+
+n >= 100 uses the constant-density crowd layout (``layout="disc"`` in 2D,
+``swap="pairs"``). Writes ``docs/benchmarks/scale.md`` and ``scale.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import env_throughput  # noqa: E402
+import stt_step  # noqa: E402
+
+from stt_env import nav2d_v0, nav3d_v0  # noqa: E402
+
+NS = (5, 10, 20, 100, 1000)
+GOALS = "STT kernel <= 10 µs at n = 20 (2D, 3D), <= 300 µs at n = 1000 (2D); env >= 100k agent-steps/s at n = 20 and >= 300k at n = 1000 (2D)"
+
+
+def crowd_kw(dim: int, n: int) -> dict:
+    if n < 100:
+        return {}
+    return {"layout": "disc", "swap": "pairs"} if dim == 2 else {"swap": "pairs"}
+
+
+def mpe_rate(n: int, steps: int, repeats: int) -> float | None:
+    try:
+        from mpe2 import simple_spread_v3
+    except ImportError:
+        return None
+    env = simple_spread_v3.parallel_env(N=n, max_cycles=10**9)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    pool = [{a: env.action_space(a).sample() for a in env.agents} for _ in range(64)]
+    del rng
+    for i in range(100):
+        env.step(pool[i % 64])
+    rates = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for i in range(steps):
+            env.step(pool[i % 64])
+        rates.append(n * steps / (time.perf_counter() - t0))
+    return statistics.median(rates)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "docs" / "benchmarks" / "scale.md"))
+    args = ap.parse_args()
+    rows = []
+    for dim, mod in ((2, nav2d_v0), (3, nav3d_v0)):
+        for n in NS:
+            kw = crowd_kw(dim, n)
+            steps = args.steps if n < 1000 else max(30, args.steps // 4)
+            act_us, kernel_us = stt_step.measure(mod, n, steps, 10, **kw)
+            rate = env_throughput.measure(mod, n, steps, args.repeats, **kw) * n
+            peer = mpe_rate(n, args.steps, args.repeats) if dim == 2 and n <= 20 else None
+            row = dict(dim=dim, n=n, act=float(np.median(act_us)),
+                       kernel=float(np.median(kernel_us)) if kernel_us is not None else float("nan"),
+                       env=rate, peer=peer)
+            rows.append(row)
+            print(f"{dim}D n={n:5d}: STT act {row['act']:8.1f} µs, kernel {row['kernel']:8.1f} µs; "
+                  f"env {rate:10,.0f} agent-steps/s" + (f"; MPE {peer:8,.0f} (x{rate / peer:.0f})" if peer else ""),
+                  flush=True)
+    out = Path(args.out)
+    lines = ["# Speed and scale", "",
+             f"One run of `python benchmarks/scale.py` (steps {args.steps}, repeats {args.repeats}), medians; "
+             f"machine {platform.machine()}, Python {platform.python_version()}. Goals (issue 6): {GOALS}.",
+             "n ≥ 100 uses the constant-density crowd layout.", "",
+             "| dim | n | STT act (µs) | STT kernel (µs) | env agent-steps/s | MPE simple_spread agent-steps/s | ours / MPE |",
+             "|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        peer = f"{r['peer']:,.0f}" if r["peer"] else "–"
+        ratio = f"{r['env'] / r['peer']:.0f}×" if r["peer"] else "–"
+        lines.append(f"| {r['dim']}D | {r['n']} | {r['act']:.1f} | {r['kernel']:.1f} | {r['env']:,.0f} | {peer} | {ratio} |")
+    lines += ["", "![cost against n](scale.png)", ""]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("\n".join(lines))
+    _plot(rows, out.with_suffix(".png"))
+    print(f"wrote {out}")
+
+
+def _plot(rows, path):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10, 4), dpi=100)
+    FigureCanvasAgg(fig)
+    ax1, ax2 = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
+    for dim in (2, 3):
+        rs = [r for r in rows if r["dim"] == dim]
+        ns = [r["n"] for r in rs]
+        ax1.loglog(ns, [r["kernel"] for r in rs], "o-", label=f"STT kernel {dim}D")
+        ax1.loglog(ns, [r["act"] for r in rs], "s--", label=f"STT act {dim}D")
+        ax2.loglog(ns, [1e6 * r["n"] / r["env"] for r in rs], "o-", label=f"env step {dim}D")
+    peers = [r for r in rows if r["peer"]]
+    if peers:
+        ax2.loglog([r["n"] for r in peers], [1e6 * r["n"] / r["peer"] for r in peers], "k^-", label="MPE simple_spread")
+    ax1.set_xlabel("agents n")
+    ax1.set_ylabel("µs per step, all agents")
+    ax1.set_title("STT policy")
+    ax2.set_xlabel("agents n")
+    ax2.set_ylabel("µs per env step (random actions)")
+    ax2.set_title("environment")
+    for ax in (ax1, ax2):
+        ax.legend(fontsize=7)
+        ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+if __name__ == "__main__":
+    main()
