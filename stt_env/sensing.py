@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .spatial import neighbours_within
+from .spatial import neighbours_within, sort_row
 
 
 @dataclass(frozen=True)
@@ -97,6 +97,17 @@ class Geometry:
 
 
 @njit(cache=True)
+def _token(out, i, base, p, v, p_other, v_other, scalar):
+    """One token of row i: relative position and velocity, social index or radius, mask."""
+    d = p.shape[0]
+    for a in range(d):
+        out[i, base + a] = p_other[a] - p[a]
+        out[i, base + d + a] = v_other[a] - v[a]
+    out[i, base + 2 * d] = scalar
+    out[i, base + 2 * d + 1] = 1.0
+
+
+@njit(cache=True)
 def _sense(pos, vel, target, time_to_go, social, rho, obs_pos, obs_vel, obs_radius,
            sensing_range, contact_range, K, M, token, out, clear_aa, clear_ao):
     n, d = pos.shape
@@ -124,12 +135,7 @@ def _sense(pos, vel, target, time_to_go, social, rho, obs_pos, obs_vel, obs_radi
             if gap < clear_aa[i]:
                 clear_aa[i] = gap
             if slot < K and dist[s] <= sensing_range:
-                base = own + slot * token
-                for a in range(d):
-                    out[i, base + a] = pos[j, a] - pos[i, a]
-                    out[i, base + d + a] = vel[j, a] - vel[i, a]
-                out[i, base + 2 * d] = social[j]
-                out[i, base + 2 * d + 1] = 1.0
+                _token(out, i, own + slot * token, pos[i], vel[i], pos[j], vel[j], social[j])
                 slot += 1
     # obstacles: sensed by surface distance ||p - o|| - r_o <= sensing_range
     for i in range(n):
@@ -144,16 +150,7 @@ def _sense(pos, vel, target, time_to_go, social, rho, obs_pos, obs_vel, obs_radi
         lo, hi = offsets[i], offsets[i + 1]
         for s in range(lo, hi):
             surf[s] = dist[s] - obs_radius[index[s]]
-        # re-sort the short row by (surface distance, index)
-        for u in range(lo + 1, hi):
-            sv, iv = surf[u], index[u]
-            w = u - 1
-            while w >= lo and (surf[w] > sv or (surf[w] == sv and index[w] > iv)):
-                surf[w + 1] = surf[w]
-                index[w + 1] = index[w]
-                w -= 1
-            surf[w + 1] = sv
-            index[w + 1] = iv
+        sort_row(surf, index, lo, hi)  # by surface distance, not centre distance
         slot = 0
         for s in range(lo, hi):
             if surf[s] > sensing_range:
@@ -162,12 +159,8 @@ def _sense(pos, vel, target, time_to_go, social, rho, obs_pos, obs_vel, obs_radi
             if surf[s] - rho[i] < clear_ao[i]:
                 clear_ao[i] = surf[s] - rho[i]
             if slot < M:
-                base = own + K * token + slot * token
-                for a in range(d):
-                    out[i, base + a] = obs_pos[j, a] - pos[i, a]
-                    out[i, base + d + a] = obs_vel[j, a] - vel[i, a]
-                out[i, base + 2 * d] = obs_radius[j]
-                out[i, base + 2 * d + 1] = 1.0
+                _token(out, i, own + (K + slot) * token, pos[i], vel[i], obs_pos[j], obs_vel[j],
+                       obs_radius[j])
                 slot += 1
 
 

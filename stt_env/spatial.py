@@ -122,18 +122,24 @@ def neighbours_within(queries, points, radius, cell):
                         a -= 1
                     if a < 0:
                         break
-        # insertion sort of the row by (distance, index): rows are short
-        for u in range(row_start + 1, nnz):
-            dv, iv = dist[u], index[u]
-            w = u - 1
-            while w >= row_start and (dist[w] > dv or (dist[w] == dv and index[w] > iv)):
-                dist[w + 1] = dist[w]
-                index[w + 1] = index[w]
-                w -= 1
-            dist[w + 1] = dv
-            index[w + 1] = iv
+        sort_row(dist, index, row_start, nnz)
         offsets[i + 1] = nnz
     return offsets, index[:nnz].copy(), dist[:nnz].copy()
+
+
+@njit(cache=True)
+def sort_row(key, index, lo, hi):
+    """Insertion sort of ``key[lo:hi]`` (ties by ``index``), moving ``index`` along:
+    neighbour rows are short, and the order must not depend on the grid."""
+    for u in range(lo + 1, hi):
+        kv, iv = key[u], index[u]
+        w = u - 1
+        while w >= lo and (key[w] > kv or (key[w] == kv and index[w] > iv)):
+            key[w + 1] = key[w]
+            index[w + 1] = index[w]
+            w -= 1
+        key[w + 1] = kv
+        index[w + 1] = iv
 
 
 @njit(cache=True)
