@@ -26,7 +26,10 @@ DEFAULT_REWARD_WEIGHTS = {
     "reach": 10.0,  # once, when the agent enters its target ball
     "collision": 10.0,  # per step in physical contact
     "late": 1.0,  # per second outside the target after t_c
-    "proximity": 0.0,  # social discomfort: s_a * max(0, comfort - clearance) per second
+    # social discomfort per second: sum over neighbours of s_k/(s_k + s_l) *
+    # max(0, comfort - gap_kl), plus max(0, comfort - gap) for obstacles: the
+    # altruist bears most of the closeness of an egoist (as eq. SIF splits effort)
+    "proximity": 0.0,
 }
 
 
@@ -249,7 +252,7 @@ class NavEnv(ParallelEnv):
         task = self.task
         return sense(self.obs_layout, self.t, self.pos, self.x2, task.target, task.t_c, task.social,
                      task.body_radius, self.obstacle_pos, self.obstacle_vel, task.obstacles.radius,
-                     task.sensing_range)
+                     task.sensing_range, self.comfort_distance)
 
     def _observe(self) -> dict:
         arr = self._geom.obs
@@ -264,14 +267,12 @@ class NavEnv(ParallelEnv):
         late = (~inside) & (self.t >= task.t_c)
         first_entry = inside & ~self.entered
         self.entered |= inside
-        clearance = np.minimum(self._geom.clearance_aa, self._geom.clearance_ao)
         terms = {
             "progress": wts["progress"] * (self._dist - dist),
             "reach": wts["reach"] * first_entry,
             "collision": -wts["collision"] * per_agent["collided"],
             "late": -wts["late"] * self.dt * late,
-            "proximity": -wts["proximity"] * self.dt * task.social
-            * np.maximum(0.0, self.comfort_distance - clearance),
+            "proximity": -wts["proximity"] * self.dt * self._geom.discomfort,
         }
         self._dist = dist
         return sum(terms.values()), terms

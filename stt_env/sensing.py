@@ -94,6 +94,10 @@ class Geometry:
     clearance_aa: np.ndarray  # (n,) min_l ||p_k - p_l|| - rho_k - rho_l
     clearance_ao: np.ndarray  # (n,) min_j ||p_k - o_j|| - r_o,j - rho_k
     obs: np.ndarray  # (n, layout.size) float32 observation vectors
+    # (n,) sum_l s_k/(s_k + s_l) max(0, comfort - gap_kl) + sum_j max(0, comfort - gap_kj):
+    # the agent's share of the closeness of its neighbours, split as the paper's
+    # SIF splits avoidance effort (eq. SIF); obstacles are all the agent's to avoid.
+    discomfort: np.ndarray
 
 
 @njit(cache=True)
@@ -109,7 +113,7 @@ def _token(out, i, base, p, v, p_other, v_other, scalar):
 
 @njit(cache=True)
 def _sense(pos, vel, target, time_to_go, social, rho, obs_pos, obs_vel, obs_radius,
-           sensing_range, contact_range, K, M, token, out, clear_aa, clear_ao):
+           sensing_range, contact_range, comfort, K, M, token, out, clear_aa, clear_ao, discomfort):
     n, d = pos.shape
     m = obs_pos.shape[0]
     for i in range(n):
@@ -126,6 +130,7 @@ def _sense(pos, vel, target, time_to_go, social, rho, obs_pos, obs_vel, obs_radi
                                              max(sensing_range, contact_range))
     for i in range(n):
         clear_aa[i] = np.inf
+        discomfort[i] = 0.0
         slot = 0
         for s in range(offsets[i], offsets[i + 1]):
             j = index[s]
@@ -134,6 +139,8 @@ def _sense(pos, vel, target, time_to_go, social, rho, obs_pos, obs_vel, obs_radi
             gap = dist[s] - rho[i] - rho[j]
             if gap < clear_aa[i]:
                 clear_aa[i] = gap
+            if gap < comfort:
+                discomfort[i] += social[i] / (social[i] + social[j]) * (comfort - gap)
             if slot < K and dist[s] <= sensing_range:
                 _token(out, i, own + slot * token, pos[i], vel[i], pos[j], vel[j], social[j])
                 slot += 1
@@ -158,6 +165,8 @@ def _sense(pos, vel, target, time_to_go, social, rho, obs_pos, obs_vel, obs_radi
             j = index[s]
             if surf[s] - rho[i] < clear_ao[i]:
                 clear_ao[i] = surf[s] - rho[i]
+            if surf[s] - rho[i] < comfort:
+                discomfort[i] += comfort - (surf[s] - rho[i])
             if slot < M:
                 _token(out, i, own + (K + slot) * token, pos[i], vel[i], obs_pos[j], obs_vel[j],
                        obs_radius[j])
@@ -165,16 +174,17 @@ def _sense(pos, vel, target, time_to_go, social, rho, obs_pos, obs_vel, obs_radi
 
 
 def sense(layout: ObsLayout, t: float, pos, vel, target, t_c, social, body_radius,
-          obs_pos, obs_vel, obs_radius, sensing_range: float) -> Geometry:
-    """Observations of all agents and their clearances, one compiled pass."""
+          obs_pos, obs_vel, obs_radius, sensing_range: float, comfort: float = 0.0) -> Geometry:
+    """Observations of all agents, their clearances and social discomfort within
+    ``comfort`` (see :class:`Geometry`), one compiled pass."""
     n = pos.shape[0]
     out = np.empty((n, layout.size), dtype=np.float32)
-    clear_aa, clear_ao = np.empty(n), np.empty(n)
+    clear_aa, clear_ao, discomfort = np.empty(n), np.empty(n), np.empty(n)
     contact_range = 2.0 * float(body_radius.max()) if n else 0.0
     _sense(np.ascontiguousarray(pos, dtype=np.float64), np.ascontiguousarray(vel, dtype=np.float64),
            target, np.asarray(t_c - t, dtype=np.float64), social, body_radius,
            np.ascontiguousarray(obs_pos, dtype=np.float64),
            np.ascontiguousarray(obs_vel, dtype=np.float64), obs_radius, float(sensing_range),
-           contact_range, layout.n_neighbors, layout.n_obstacles, layout.token_size, out,
-           clear_aa, clear_ao)
-    return Geometry(clear_aa, clear_ao, out)
+           contact_range, float(comfort), layout.n_neighbors, layout.n_obstacles, layout.token_size,
+           out, clear_aa, clear_ao, discomfort)
+    return Geometry(clear_aa, clear_ao, out, discomfort)

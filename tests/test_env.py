@@ -322,3 +322,15 @@ def test_runs_are_bit_identical_across_processes():
     assert len(outputs) == 1
     digest, contacts = outputs.pop()
     assert int(contacts) > 0  # the trace does exercise contacts
+
+
+def test_proximity_term_splits_discomfort_by_social_share():
+    """Two robots closer than the comfort distance: the altruist (s = 0.9) bears
+    0.9/(0.9 + 0.1) of the discomfort, the egoist 0.1 of it (eq. SIF's split)."""
+    env = nav2d_v0.parallel_env(scenario="random_swap", n_agents=2, social=[0.9, 0.1],
+                                reward_weights={"proximity": 1.0}, comfort_distance=50.0)
+    env.reset(seed=0)
+    _, _, _, _, infos = env.step({a: np.zeros(2, np.float32) for a in env.agents})
+    alt, ego = (infos[a]["reward_terms"]["proximity"] for a in ("agent_0", "agent_1"))
+    assert alt < ego < 0.0
+    assert alt / ego == pytest.approx(9.0)

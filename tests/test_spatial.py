@@ -46,6 +46,10 @@ def _reference_obs(layout, pos, vel, target, ttg, social, rho, opos, ovel, orad,
     clear_aa = gap.min(axis=1)
     surf = np.linalg.norm(pos[:, None] - opos[None], axis=-1) - orad[None] if len(orad) else np.zeros((n, 0))
     clear_ao = np.where(surf <= rng_, surf - rho[:, None], np.inf).min(axis=1, initial=np.inf)
+    comfort = 0.8
+    share = social[:, None] / (social[:, None] + social[None])
+    discomfort = (np.where(D <= reach, share * np.maximum(0, comfort - gap), 0).sum(axis=1)
+                  + np.where(surf <= rng_, np.maximum(0, comfort - (surf - rho[:, None])), 0).sum(axis=1))
     T = layout.token_size
     for i in range(n):
         js = [j for j in np.lexsort((np.arange(n), D[i])) if D[i, j] <= rng_][: layout.n_neighbors]
@@ -59,7 +63,7 @@ def _reference_obs(layout, pos, vel, target, ttg, social, rho, opos, ovel, orad,
                 b = layout.obs_offset + s * T
                 out[i, b:b + d], out[i, b + d:b + 2 * d] = opos[j] - pos[i], ovel[j] - vel[i]
                 out[i, b + 2 * d], out[i, b + 2 * d + 1] = orad[j], 1
-    return out.astype(np.float32), clear_aa, clear_ao
+    return out.astype(np.float32), clear_aa, clear_ao, discomfort
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -72,7 +76,8 @@ def test_sense_matches_reference(dim, seed):
     social, rho = rng.uniform(0.1, 0.9, n), rng.uniform(0.1, 0.4, n)
     t_c = rng.uniform(1, 10, n)
     opos, ovel, orad = rng.uniform(-6, 6, (m, dim)), rng.uniform(-1, 1, (m, dim)), rng.uniform(0.2, 1.0, m)
-    geom = sense(layout, 0.5, pos, vel, target, t_c, social, rho, opos, ovel, orad, 2.5)
-    ref, caa, cao = _reference_obs(layout, pos, vel, target, t_c - 0.5, social, rho, opos, ovel, orad, 2.5)
+    geom = sense(layout, 0.5, pos, vel, target, t_c, social, rho, opos, ovel, orad, 2.5, comfort=0.8)
+    ref, caa, cao, disc = _reference_obs(layout, pos, vel, target, t_c - 0.5, social, rho, opos, ovel, orad, 2.5)
     assert np.allclose(geom.obs, ref, atol=1e-6)
     assert np.allclose(geom.clearance_aa, caa) and np.allclose(geom.clearance_ao, cao)
+    assert np.allclose(geom.discomfort, disc)
