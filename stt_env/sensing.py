@@ -84,8 +84,8 @@ class Geometry:
     """Per-agent quantities of one instant, computed once and shared by sensing,
     monitoring and rewards.
 
-    Clearances (distance minus radii) are taken over the pairs within the
-    contact range ``max(sensing_range, 2 max rho)`` for agents and
+    Clearances (distance minus radii) are taken over the pairs within
+    ``max(sensing_range, 2 max rho + comfort)`` for agents and
     ``sensing_range`` of the surface for obstacles; ``+inf`` when there is none
     (no neighbour that close). Pairs are found with a uniform grid
     (:mod:`stt_env.spatial`), so a step costs O(n x neighbours).
@@ -180,7 +180,8 @@ def sense(layout: ObsLayout, t: float, pos, vel, target, t_c, social, body_radiu
     n = pos.shape[0]
     out = np.empty((n, layout.size), dtype=np.float32)
     clear_aa, clear_ao, discomfort = np.empty(n), np.empty(n), np.empty(n)
-    contact_range = 2.0 * float(body_radius.max()) if n else 0.0
+    # pairs that can touch or be uncomfortable must be found even beyond the sensing range
+    contact_range = 2.0 * float(body_radius.max()) + float(comfort) if n else 0.0
     _sense(np.ascontiguousarray(pos, dtype=np.float64), np.ascontiguousarray(vel, dtype=np.float64),
            target, np.asarray(t_c - t, dtype=np.float64), social, body_radius,
            np.ascontiguousarray(obs_pos, dtype=np.float64),
