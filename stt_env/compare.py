@@ -13,6 +13,9 @@ clearances and deadlocks (collision-free but not all in their targets at the
 end of the horizon). Results go to JSON (plots can be redrawn without
 rerunning), a Markdown report and PNG plots.
 
+Finished episodes are appended to ``OUT/episodes.jsonl`` as they complete;
+rerunning the same command resumes an interrupted sweep.
+
 This module sits above both ``stt_env`` and ``policies`` (like the CLI); the
 env itself never imports policies.
 """
@@ -128,18 +131,21 @@ def run_job(job: Job) -> dict:
     }
 
 
-def _run_serial(jobs, progress):
-    return [run_job(j) for j in progress(jobs)]
+def _iter_serial(jobs, workers, address):
+    for i, job in enumerate(jobs):
+        yield i, run_job(job)
 
 
-def _run_process(jobs, progress, workers):
-    from concurrent.futures import ProcessPoolExecutor
+def _iter_process(jobs, workers, address):
+    from concurrent.futures import ProcessPoolExecutor, as_completed
 
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        return list(progress(pool.map(run_job, jobs, chunksize=4), total=len(jobs)))
+        futures = {pool.submit(run_job, job): i for i, job in enumerate(jobs)}
+        for future in as_completed(futures):
+            yield futures[future], future.result()
 
 
-def _run_ray(jobs, progress, workers, address):
+def _iter_ray(jobs, workers, address):
     try:
         import ray
     except ImportError as err:
@@ -153,19 +159,23 @@ def _run_ray(jobs, progress, workers, address):
                      include_dashboard=False)
     try:
         remote = ray.remote(run_job)
-        index = {remote.remote(j): i for i, j in enumerate(jobs)}
-        out: list[dict | None] = [None] * len(jobs)
+        index = {remote.remote(job): i for i, job in enumerate(jobs)}
         pending = list(index)
-        with progress(total=len(jobs)) as bar:
-            while pending:
-                ready, pending = ray.wait(pending, num_returns=1)
-                for ref in ready:
-                    out[index[ref]] = ray.get(ref)
-                    bar.update(1)
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            for ref in ready:
+                yield index[ref], ray.get(ref)
     finally:
         if started:
             ray.shutdown()
-    return out
+
+
+EXECUTORS = {"serial": _iter_serial, "process": _iter_process, "ray": _iter_ray}
+
+
+def _job_key(job_or_record) -> tuple:
+    get = job_or_record.get if isinstance(job_or_record, dict) else lambda k: getattr(job_or_record, k)
+    return tuple(get(k) for k in Job.__annotations__)
 
 
 def _progress_factory(enabled: bool):
@@ -199,17 +209,36 @@ def _progress_factory(enabled: bool):
 
 
 def run_plan(plan: Plan, executor: str = "serial", workers: int = 2, address: str | None = None,
-             progress: bool = True) -> list[dict]:
-    """Run every job of ``plan``; records come back in job order for every executor."""
+             progress: bool = True, cache: str | Path | None = None) -> list[dict]:
+    """Run every job of ``plan``; records come back in job order for every executor.
+
+    ``cache``: a JSON-lines file; each finished episode is appended as it
+    completes, and jobs already in it are not run again, so an interrupted
+    sweep resumes where it stopped."""
+    if executor not in EXECUTORS:
+        raise ValueError(f"unknown executor {executor!r}; valid: {', '.join(EXECUTORS)}")
     jobs = plan.jobs()
-    bar = _progress_factory(progress)
-    if executor == "serial":
-        return _run_serial(jobs, bar)
-    if executor == "process":
-        return _run_process(jobs, bar, workers)
-    if executor == "ray":
-        return _run_ray(jobs, bar, workers, address)
-    raise ValueError(f"unknown executor {executor!r}; valid: serial, process, ray")
+    done: dict[tuple, dict] = {}
+    if cache is not None and Path(cache).exists():
+        for line in Path(cache).read_text().splitlines():
+            if line.strip():
+                rec = json.loads(line)
+                done[_job_key(rec)] = rec
+    out = [done.get(_job_key(job)) for job in jobs]
+    todo = [i for i, rec in enumerate(out) if rec is None]
+    sink = open(cache, "a") if cache is not None else None  # noqa: SIM115 - closed below
+    try:
+        with _progress_factory(progress)(total=len(todo)) as bar:
+            for pos, rec in EXECUTORS[executor]([jobs[i] for i in todo], workers, address):
+                out[todo[pos]] = rec
+                if sink is not None:
+                    sink.write(json.dumps(rec) + "\n")
+                    sink.flush()
+                bar.update(1)
+    finally:
+        if sink is not None:
+            sink.close()
+    return out
 
 
 # --- aggregation and report -------------------------------------------------
@@ -401,7 +430,9 @@ def compare_main(args) -> int:
     print(f"{len(plan.jobs())} episodes: methods {list(plan.methods)}, dims {list(plan.dims)}, "
           f"n {list(plan.ns)}, conditions {list(plan.conditions)}; executor {args.executor}")
     t0 = time.perf_counter()
-    records = run_plan(plan, args.executor, args.workers, args.address, progress=not args.no_progress)
+    cache = Path(args.out) / "episodes.jsonl"
+    records = run_plan(plan, args.executor, args.workers, args.address,
+                       progress=not args.no_progress, cache=cache)
     narrow = None if args.quick else narrow_passage_study(Path(args.out))
     wall = time.perf_counter() - t0
     path = write_report(records, plan, Path(args.out), wall, narrow)

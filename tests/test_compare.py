@@ -53,3 +53,15 @@ def test_report_files(tmp_path):
 def test_unknown_executor_is_rejected():
     with pytest.raises(ValueError, match="executor"):
         run_plan(_tiny(), "threads", progress=False)
+
+
+def test_interrupted_sweep_resumes_from_its_cache(tmp_path):
+    plan = Plan(methods=("nominal",), dims=(2,), ns=(3,), conditions=("nominal",), seeds=(1000, 1001, 1002))
+    cache = tmp_path / "episodes.jsonl"
+    full = run_plan(plan, progress=False, cache=cache)
+    lines = cache.read_text().splitlines()
+    assert len(lines) == 3
+    cache.write_text("\n".join(lines[:2]) + "\n")  # as if killed after two episodes
+    resumed = run_plan(plan, progress=False, cache=cache)
+    assert _strip(resumed) == _strip(full)
+    assert len(cache.read_text().splitlines()) == 3  # only the missing episode ran again
