@@ -6,7 +6,12 @@ Prints a markdown table (success rate, collision-free rate, mean arrival time
 vs t_c, agents reached by t_c, policy time per step) and writes
 ``eval_<scenario>.json``, ``eval_<scenario>.png`` (per-seed outcomes) and a
 snapshot figure of one seed per policy. ``--policy-kw ppo:path=...`` passes
-keywords to a policy's constructor.
+keywords to a policy's constructor; ``--policies ppo,new=ppo --policy-kw new:path=...``
+compares two checkpoints under their own labels.
+
+The give-way columns correlate each agent's social index with its path excess
+(path length until arrival / straight start-target distance - 1) over all
+agents of all seeds (:func:`path_excess`).
 """
 
 from __future__ import annotations
@@ -20,18 +25,58 @@ import numpy as np
 from train.train_ppo import _kv, _parse_seeds
 
 
-def evaluate_policy(name: str, env_fn, seeds: list[int], **policy_kw) -> dict:
+def path_excess(res) -> tuple[np.ndarray, np.ndarray]:
+    """Per agent of one episode: (social index, path excess).
+
+    Path excess = path length from the start until the agent's arrival (the
+    monitor's ``reach_time``; the whole episode if it never arrived) divided by
+    the straight-line start-to-target distance, minus 1. The detour metric of the
+    give-way analysis (docs/ppo/README.md)."""
+    snap = res.snapshot0
+    start, target = np.asarray(snap["start"], float), np.asarray(snap["target"], float)
+    steps = np.linalg.norm(np.diff(res.positions, axis=0), axis=-1)  # (T, n)
+    reach = np.asarray(res.summary["reach_time"], float)
+    out = np.empty(len(start))
+    for k in range(len(start)):
+        T = steps.shape[0] if not np.isfinite(reach[k]) else min(steps.shape[0], int(round(reach[k] / res.dt)))
+        out[k] = steps[:T, k].sum() / max(np.linalg.norm(target[k] - start[k]), 1e-9) - 1.0
+    return np.asarray(snap["social"], float), out
+
+
+def giveway_stats(social: np.ndarray, excess: np.ndarray) -> dict:
+    """Pearson correlation of social index with path excess over all agents, and
+    the mean path excess of the egoistic (s < 0.5) and altruistic (s >= 0.5) halves."""
+    social, excess = np.asarray(social, float), np.asarray(excess, float)
+    lo, hi = excess[social < 0.5], excess[social >= 0.5]
+    return {"giveway_corr": float(np.corrcoef(social, excess)[0, 1]) if len(social) > 2 else float("nan"),
+            "path_excess_mean": float(excess.mean()),
+            "path_excess_s_lt_0.5": float(lo.mean()) if len(lo) else float("nan"),
+            "path_excess_s_ge_0.5": float(hi.mean()) if len(hi) else float("nan"),
+            "n_agents_total": int(len(social))}
+
+
+def _split_label(entry: str) -> tuple[str, str]:
+    """``"label=policy"`` or ``"policy"`` -> (label, registered policy name)."""
+    label, _, name = entry.partition("=")
+    return (label, name) if name else (label, label)
+
+
+def evaluate_policy(name: str, env_fn, seeds: list[int], label: str | None = None, **policy_kw) -> dict:
     from policies import make_policy
     from stt_env.evaluation import run_episode
 
     env = env_fn()
     pol = make_policy(name, env, **policy_kw)
-    per_seed, act_ms = [], []
+    label = label or name
+    per_seed, act_ms, soc_all, exc_all = [], [], [], []
     for s in seeds:
-        res = run_episode(env, pol, seed=int(s), policy_name=name)
+        res = run_episode(env, pol, seed=int(s), policy_name=label)
         summ = res.summary
         reach = np.asarray(summ["reach_time"], float)
         t_c = np.asarray(summ["t_c"], float)
+        soc, exc = path_excess(res)
+        soc_all.append(soc)
+        exc_all.append(exc)
         per_seed.append({
             "seed": int(s), "success": bool(summ["success"]), "collision_free": bool(summ["collision_free"]),
             "reached_by_tc": float(np.mean(summ["reached_by_tc"])),
@@ -40,11 +85,13 @@ def evaluate_policy(name: str, env_fn, seeds: list[int], **policy_kw) -> dict:
             "t_c_mean": float(t_c.mean()),
             "min_clearance_agents": float(summ["min_clearance_agents"]),
             "n_contact_pairs": int(summ["n_contact_pairs"]),
+            "social": soc.tolist(), "path_excess": exc.tolist(),
         })
         act_ms.append(1e3 * res.act_seconds.mean())
     arr = [r for r in per_seed if r["reach_time_mean"] is not None]
     return {
-        "policy": name, "n": len(seeds), "seeds": [int(s) for s in seeds],
+        "policy": label, "policy_name": name, "policy_kw": {k: str(v) for k, v in policy_kw.items()},
+        "n": len(seeds), "seeds": [int(s) for s in seeds],
         "success_rate": float(np.mean([r["success"] for r in per_seed])),
         "collision_free_rate": float(np.mean([r["collision_free"] for r in per_seed])),
         "agents_reached_by_tc": float(np.mean([r["reached_by_tc"] for r in per_seed])),
@@ -53,19 +100,22 @@ def evaluate_policy(name: str, env_fn, seeds: list[int], **policy_kw) -> dict:
         "t_c_mean": float(np.mean([r["t_c_mean"] for r in per_seed])),
         "min_clearance_agents_median": float(np.median([r["min_clearance_agents"] for r in per_seed])),
         "act_ms_mean": float(np.mean(act_ms)),
+        **giveway_stats(np.concatenate(soc_all), np.concatenate(exc_all)),
         "per_seed": per_seed,
     }
 
 
 def table(rows: list[dict]) -> str:
     head = ("| policy | success | collision-free | agents reached by t_c | mean arrival time (arrived agents) "
-            "| mean t_c | median min agent clearance | act ms/step |\n|---|---|---|---|---|---|---|---|")
+            "| mean t_c | median min agent clearance | give-way corr(s, path excess) | path excess s<0.5 / s≥0.5 "
+            "| act ms/step |\n|---|---|---|---|---|---|---|---|---|---|")
     lines = [head]
     for r in rows:
         rt = f"{r['reach_time_mean']:.2f} s" if r["reach_time_mean"] is not None else "–"
         lines.append(f"| {r['policy']} | {r['success_rate']:.2f} | {r['collision_free_rate']:.2f} | "
                      f"{r['agents_reached_by_tc']:.2f} | {rt} ({r['agents_arrived']:.0%} arrived) | "
                      f"{r['t_c_mean']:.2f} s | {r['min_clearance_agents_median']:.3f} m | "
+                     f"{r['giveway_corr']:+.2f} | {r['path_excess_s_lt_0.5']:.3f} / {r['path_excess_s_ge_0.5']:.3f} | "
                      f"{r['act_ms_mean']:.2f} |")
     return "\n".join(lines)
 
@@ -76,7 +126,7 @@ def _figure(rows: list[dict], path: Path, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 3.8))
     names = [r["policy"] for r in rows]
     x = np.arange(len(rows))
     w = 0.27
@@ -94,6 +144,13 @@ def _figure(rows: list[dict], path: Path, title: str) -> None:
     axes[1].set(xlabel="mean arrival time − t_c per seed [s]", ylabel="min agent clearance [m]",
                 title="per seed")
     axes[1].legend(fontsize=8)
+    for r in rows:
+        soc = np.concatenate([p["social"] for p in r["per_seed"]])
+        exc = np.concatenate([p["path_excess"] for p in r["per_seed"]])
+        axes[2].scatter(soc, exc, s=10, alpha=0.7, label=f"{r['policy']} (r = {r['giveway_corr']:+.2f})")
+    axes[2].set(xlabel="social index s (1 = altruistic)", ylabel="path excess (path / straight − 1)",
+                title="give-way: detour against social index")
+    axes[2].legend(fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -105,9 +162,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
     p.add_argument("--scenario", default="random_swap")
     p.add_argument("--n-agents", type=int, default=5)
     p.add_argument("--dim", type=int, default=2, choices=(2, 3))
-    p.add_argument("--policies", default="nominal,stt,ppo")
+    p.add_argument("--policies", default="nominal,stt,ppo",
+                   help="comma list of policy names or LABEL=NAME (e.g. ppo_new=ppo with --policy-kw ppo_new:path=...)")
     p.add_argument("--seeds", default="1000-1019")
-    p.add_argument("--policy-kw", action="append", default=[], metavar="POLICY:KEY=VALUE")
+    p.add_argument("--policy-kw", action="append", default=[], metavar="LABEL:KEY=VALUE")
     p.add_argument("--env-kw", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--out", default=None, help="directory for the JSON and figures")
     p.add_argument("--snapshot-seed", type=int, default=None, help="seed of the snapshot figures (default first)")
@@ -121,8 +179,9 @@ def main(argv: list[str] | None = None) -> list[dict]:
     for item in args.policy_kw:
         pol, _, kv = item.partition(":")
         pkw.setdefault(pol, {}).update(_kv([kv]))
-    rows = [evaluate_policy(name, lambda: module.parallel_env(**env_kw), seeds, **pkw.get(name, {}))
-            for name in args.policies.split(",")]
+    entries = [_split_label(e) for e in args.policies.split(",") if e]
+    rows = [evaluate_policy(name, lambda: module.parallel_env(**env_kw), seeds, label=label, **pkw.get(label, {}))
+            for label, name in entries]
     title = f"{args.scenario} {args.dim}D n={args.n_agents}, seeds {args.seeds}"
     print(title)
     print(table(rows))
@@ -137,10 +196,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
         from stt_env.plotting import snapshot_figure
 
         seed = seeds[0] if args.snapshot_seed is None else args.snapshot_seed
-        for name in args.policies.split(","):
+        for label, name in entries:
             env = module.parallel_env(**env_kw)
-            res = run_episode(env, make_policy(name, env, **pkw.get(name, {})), seed=seed, policy_name=name)
-            snapshot_figure(res, out / f"snapshot_{name}_seed{seed}.png")
+            res = run_episode(env, make_policy(name, env, **pkw.get(label, {})), seed=seed, policy_name=label)
+            snapshot_figure(res, out / f"snapshot_{label}_seed{seed}.png")
     return rows
 
 

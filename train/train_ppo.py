@@ -11,9 +11,12 @@ for ``--action-repeat`` env steps of ``dt``.
 Reward (``stt_env.env`` ``_rewards``, per agent and env step, summed over the
 held steps): progress (metres gained towards the target) + reach bonus (once)
 - collision (per step in contact) - late (per second outside the target after
-t_c) - proximity ``w * dt * s_a * max(0, comfort - clearance)``: the social
-discomfort term scales with the agent's own social index, so altruistic agents
-(large s_a) pay more for closeness and learn to give way.
+t_c) - proximity ``w * dt * discomfort_k`` with the social discomfort
+``discomfort_k = sum_l s_k/(s_k+s_l) * max(0, comfort - gap_kl)
++ sum_obstacles max(0, comfort - gap)``: the closeness of a pair is split by
+social share as in the paper's SIF, so the more altruistic agent of a pair bears
+most of it and is meant to learn to give way. ``--proximity-weight`` (w) and
+``--comfort-distance`` set it; both are recorded in the JSON config.
 
 Writes to ``--out``: ``<name>.zip`` (the kept model: best held-out evaluation by
 default), ``<name>_final.zip``, ``<name>.json`` (config, versions, wall time,
@@ -77,13 +80,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--net-arch", default="64,64", help="hidden sizes of the actor and critic heads")
     p.add_argument("--reward", action="append", default=[], metavar="TERM=W",
                    help=f"reward weight override (defaults {DEFAULT_REWARD})")
-    p.add_argument("--comfort-distance", type=float, default=0.5)
+    p.add_argument("--proximity-weight", type=float, default=None,
+                   help="weight w of the social discomfort term (same as --reward proximity=W; "
+                        f"default {DEFAULT_REWARD['proximity']})")
+    p.add_argument("--comfort-distance", type=float, default=0.5,
+                   help="gap [m] below which the discomfort term acts")
     p.add_argument("--env-kw", action="append", default=[], metavar="KEY=VALUE",
                    help="extra env/scenario keyword (JSON value), e.g. disturbance=0.1")
     p.add_argument("--eval-every", type=int, default=50_000, help="timesteps between evaluations (0: off)")
     p.add_argument("--eval-seeds", default="500-509", help="held-out validation seeds (not the test seeds)")
     p.add_argument("--keep", choices=("best", "final"), default="best",
                    help="which model becomes <name>.zip")
+    p.add_argument("--select-giveway", type=float, default=0.0,
+                   help="with --keep best: add this weight x the validation give-way correlation "
+                        "(social index vs path excess) to the selection score")
     p.add_argument("--max-wall-minutes", type=float, default=None,
                    help="stop training (and save) after this wall time")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -116,9 +126,11 @@ def make_env(cfg: dict):
 
 def config_from_args(args: argparse.Namespace) -> dict:
     rewards = {**DEFAULT_REWARD, **{k: float(v) for k, v in _kv(args.reward).items()}}
+    if args.proximity_weight is not None:
+        rewards["proximity"] = float(args.proximity_weight)
     name = args.name or f"ppo_{args.scenario}_{args.dim}d_n{args.n_agents}"
-    cfg = {k: v for k, v in vars(args).items() if k not in ("reward", "env_kw")}
-    cfg.update(name=name, reward_weights=rewards, env_kw=_kv(args.env_kw),
+    cfg = {k: v for k, v in vars(args).items() if k not in ("reward", "env_kw", "proximity_weight")}
+    cfg.update(name=name, reward_weights=rewards, proximity_weight=rewards["proximity"], env_kw=_kv(args.env_kw),
                eval_seeds=_parse_seeds(args.eval_seeds),
                net_arch=[int(x) for x in str(args.net_arch).split(",") if x],
                normalize_actions=True)
@@ -131,10 +143,16 @@ def evaluate(model, cfg: dict, seeds: list[int], env=None, action_repeat: int | 
     from stt_env.evaluation import run_episode
 
     env = env if env is not None else make_env(cfg)
+    from train.eval_ppo import giveway_stats, path_excess
+
     pol = PPOPolicy(env, model=model, action_repeat=action_repeat or cfg["action_repeat"])
-    rows = []
+    rows, soc, exc = [], [], []
     for s in seeds:
-        summ = run_episode(env, pol, seed=int(s)).summary
+        res = run_episode(env, pol, seed=int(s))
+        summ = res.summary
+        so, ex = path_excess(res)
+        soc.append(so)
+        exc.append(ex)
         reach = np.asarray(summ["reach_time"], float)
         rows.append({
             "success": float(summ["success"]),
@@ -144,12 +162,17 @@ def evaluate(model, cfg: dict, seeds: list[int], env=None, action_repeat: int | 
             "reach_minus_tc": float(np.mean(reach - np.asarray(summ["t_c"])) if np.isfinite(reach).all()
                                     else np.nan),
         })
-    return {k: float(np.nanmean([r[k] for r in rows])) if any(np.isfinite(r[k]) for r in rows)
-            else float("nan") for k in rows[0]}
+    out = {k: float(np.nanmean([r[k] for r in rows])) if any(np.isfinite(r[k]) for r in rows)
+           else float("nan") for k in rows[0]}
+    out["giveway_corr"] = giveway_stats(np.concatenate(soc), np.concatenate(exc))["giveway_corr"]
+    return out
 
 
-def _score(ev: dict) -> float:
-    return ev["success"] + ev["collision_free"] + ev["reached_by_tc"]
+def _score(ev: dict, giveway_weight: float = 0.0) -> float:
+    """Model selection on the validation seeds: success + collision-free + reached by
+    t_c, plus ``giveway_weight`` x the give-way correlation (``--select-giveway``)."""
+    g = ev.get("giveway_corr", 0.0)
+    return ev["success"] + ev["collision_free"] + ev["reached_by_tc"] + giveway_weight * (g if np.isfinite(g) else 0.0)
 
 
 def train(cfg: dict, progress: bool = True) -> dict:
@@ -189,6 +212,7 @@ def train(cfg: dict, progress: bool = True) -> dict:
     best = {"score": -np.inf, "timesteps": 0}
     t_start = time.perf_counter()
     seeds = list(cfg["eval_seeds"])
+    gw = float(cfg.get("select_giveway", 0.0))
 
     def log_point(timesteps: int, with_eval: bool) -> None:
         eps = list(model.ep_info_buffer) if model.ep_info_buffer is not None else []
@@ -197,8 +221,8 @@ def train(cfg: dict, progress: bool = True) -> dict:
         if with_eval and seeds:
             ev = evaluate(model, cfg, seeds, env=probe)
             row.update({f"eval_{k}": v for k, v in ev.items()})
-            if _score(ev) >= best["score"]:
-                best.update(score=_score(ev), timesteps=int(timesteps), eval=ev)
+            if _score(ev, gw) >= best["score"]:
+                best.update(score=_score(ev, gw), timesteps=int(timesteps), eval=ev)
                 model.save(out / f"{name}_best.zip")
         curve.append(row)
         _write_curve(curve, out / f"{name}_curve.csv", None, name)  # live view of the run
@@ -247,8 +271,8 @@ def train(cfg: dict, progress: bool = True) -> dict:
     wall = time.perf_counter() - t_start
     model.save(out / f"{name}_final.zip")
     final_eval = evaluate(model, cfg, seeds, env=probe) if seeds else {}
-    if seeds and _score(final_eval) >= best["score"]:
-        best.update(score=_score(final_eval), timesteps=int(model.num_timesteps), eval=final_eval)
+    if seeds and _score(final_eval, gw) >= best["score"]:
+        best.update(score=_score(final_eval, gw), timesteps=int(model.num_timesteps), eval=final_eval)
         model.save(out / f"{name}_best.zip")
     keep = out / (f"{name}_best.zip" if cfg["keep"] == "best" and seeds else f"{name}_final.zip")
     (out / f"{name}.zip").write_bytes(keep.read_bytes())
