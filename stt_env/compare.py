@@ -114,7 +114,7 @@ def run_job(job: Job) -> dict:
     arrived = np.isfinite(reach)
     final_in = np.linalg.norm(res.positions[-1] - env.unwrapped.task.target, axis=1) \
         <= env.unwrapped.task.target_radius
-    ms = 1e3 * res.act_seconds
+    ms = res.steady_act_ms()
     return {
         **asdict(job),
         "success": s["success"],

@@ -38,7 +38,7 @@ class EpisodeResult:
     def table(self) -> str:
         """A short human-readable report."""
         s = self.summary
-        ms = 1e3 * self.act_seconds
+        ms = self.steady_act_ms()
         rows = [
             ("scenario / policy", f"{self.scenario} / {self.policy} (seed {self.seed})"),
             ("steps, t_end", f"{s['steps']}, {s['t_end']:.2f} s"),
@@ -47,7 +47,9 @@ class EpisodeResult:
             ("all reached by t_c", str(s["all_reached_by_tc"])),
             ("min clearance agents / obstacles",
              f"{s['min_clearance_agents']:.3f} / {s['min_clearance_obstacles']:.3f} m"),
-            ("policy time per step", f"{ms.mean():.3f} ± {ms.std():.3f} ms"),
+            ("policy time per step", f"{np.median(ms):.3f} ms median, {ms.mean():.3f} ± {ms.std():.3f} "
+                                     f"ms mean (first call {1e3 * self.act_seconds[0]:.1f} ms)"
+             if ms.size else "–"),
         ]
         if self.certificate is not None:
             c = self.certificate
@@ -57,11 +59,17 @@ class EpisodeResult:
         width = max(len(k) for k, _ in rows)
         return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
 
+    def steady_act_ms(self) -> np.ndarray:
+        """Per-step policy time in ms without the first call (which may include
+        one-time work such as loading compiled kernels)."""
+        return 1e3 * (self.act_seconds[1:] if self.act_seconds.size > 1 else self.act_seconds)
+
     def to_json(self) -> dict:
         out = {"scenario": self.scenario, "policy": self.policy, "seed": self.seed, "dt": self.dt,
                "summary": self.summary,
-               "act_ms_mean": float(1e3 * self.act_seconds.mean()) if self.act_seconds.size else None,
-               "act_ms_std": float(1e3 * self.act_seconds.std()) if self.act_seconds.size else None,
+               "act_ms_mean": float(self.steady_act_ms().mean()) if self.act_seconds.size else None,
+               "act_ms_std": float(self.steady_act_ms().std()) if self.act_seconds.size else None,
+               "first_act_ms": float(1e3 * self.act_seconds[0]) if self.act_seconds.size else None,
                "certificate": self.certificate, "policy_diagnostics": self.policy_diagnostics}
         return _jsonable(out)
 
