@@ -334,3 +334,18 @@ def test_proximity_term_splits_discomfort_by_social_share():
     alt, ego = (infos[a]["reward_terms"]["proximity"] for a in ("agent_0", "agent_1"))
     assert alt < ego < 0.0
     assert alt / ego == pytest.approx(9.0)
+
+
+def test_contact_flag_ends_when_bodies_separate():
+    """Two robots pushed together then apart: contact is reported only while they touch."""
+    env = nav2d_v0.parallel_env(scenario="random_swap", n_agents=2, max_cycles=300)
+    env.reset(seed=0)
+    base = env.unwrapped
+    flags = []
+    for step in range(300):
+        d = base.pos[1] - base.pos[0]
+        u = (2.0 if step < 120 else -2.0) * d / np.linalg.norm(d)
+        _, _, _, _, infos = env.step({"agent_0": u.astype(np.float32), "agent_1": (-u).astype(np.float32)})
+        flags.append(infos["agent_0"]["tras"]["collided"])
+    flags = np.array(flags)
+    assert flags[:120].any() and not flags[140:].any()
