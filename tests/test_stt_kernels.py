@@ -13,26 +13,11 @@ from policies.stt import tubes as T
 from policies.stt import tubes_reference as R
 from policies.stt.control import stt_control
 from policies.stt.control_reference import control_reference
+from stt_cases import random_case
 
 TOL = 1e-9
 
 
-def _random_case(rng, n, dim, slots, literal=False, hold=True, crowd=1.5):
-    centres = rng.uniform(-crowd, crowd, (n, dim))
-    positions = rng.uniform(-2.5, 2.5, (n, slots, dim))
-    radii = rng.uniform(0.05, 0.4, (n, slots))
-    mask = rng.random((n, slots)) < 0.7
-    r_min = rng.uniform(0.2, 0.4, n)
-    r_max = r_min + rng.uniform(0.1, 0.4, n)
-    params = T.TubeParams(target=rng.uniform(-3, 3, (n, dim)), t_c=rng.uniform(1, 10, n),
-                          social=rng.uniform(0.05, 0.95, n), h1=rng.uniform(0.2, 2.0, n),
-                          h2=rng.uniform(0.1, 1, n), h3=rng.uniform(0.1, 1, n),
-                          hhat2=rng.uniform(0.01, 1, n), hhat3=rng.uniform(0.01, 1, n),
-                          r_min=r_min, r_max=r_max, nu=50 / r_max,
-                          b=rng.choice([0.0, 0.3, 1.0], n), literal_sif=literal,
-                          hold_after_arrival=hold,
-                          max_avoid_speed=rng.choice([np.inf, 2.0], n))
-    return centres, T.Obstacles(positions, radii, mask), params
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -44,7 +29,7 @@ def test_step_and_radii_match_oracle(dim, literal, hold, seed):
     before and after the t_c's (so shares decay and arrived tubes hold)."""
     rng = np.random.default_rng(1000 * dim + 10 * seed + literal + 2 * hold)
     n, slots = int(rng.integers(2, 8)), int(rng.integers(0, 4))
-    centres, obstacles, params = _random_case(rng, n, dim, slots, literal, hold)
+    centres, obstacles, params = random_case(rng, n, dim, slots, literal, hold)
     for t in (0.0, float(rng.uniform(1, 10)), 12.0):
         np.testing.assert_allclose(T.tube_radii_at(centres, t, params, obstacles),
                                    R.radii_reference(centres, t, params, obstacles),
@@ -63,7 +48,7 @@ def test_trajectory_through_t_c_matches_oracle(dim):
     """60 env steps across the t_c of every agent, state fed back each step."""
     rng = np.random.default_rng(7 + dim)
     n = 5
-    centres, obstacles, params = _random_case(rng, n, dim, 2, crowd=3.0)
+    centres, obstacles, params = random_case(rng, n, dim, 2, crowd=3.0)
     params = T.TubeParams(**{**{f: getattr(params, f) for f in (
         "target", "social", "h1", "h2", "h3", "hhat2", "hhat3", "r_min", "r_max", "nu", "b")},
         "t_c": rng.uniform(0.3, 0.9, n), "max_avoid_speed": 3.0})
@@ -113,7 +98,7 @@ def test_grid_and_all_pairs_are_identical(dim):
     reports and neighbour lists (n = 150, crowded, with obstacles)."""
     rng = np.random.default_rng(dim)
     n = 150
-    centres, obstacles, params = _random_case(rng, n, dim, 3, crowd=4.0 if dim == 2 else 2.5)
+    centres, obstacles, params = random_case(rng, n, dim, 3, crowd=4.0 if dim == 2 else 2.5)
     for t in (0.0, 5.0, 11.0):
         a, rep_a = T.step_tubes(centres, t, 0.02, params, obstacles, 4, neighbour_search="grid")
         b, rep_b = T.step_tubes(centres, t, 0.02, params, obstacles, 4, neighbour_search="pairs")

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from policies.stt import tubes as T
 from policies.stt import tubes_reference as R
 from policies.stt.config import STTConfig
+from stt_cases import random_case
 
 FAST = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 # STT_EXAMPLES=200 runs the random-task property test longer than CI does.
@@ -321,19 +322,7 @@ def test_one_step_never_closes_more_than_theta_of_a_gap(gap, angle, gain, seed):
 def test_vectorised_matches_reference(n, dim, slots, t, literal, seed):
     rng = np.random.default_rng(seed)
     # a crowded box so neighbourhoods, near-margin and crossed-margin cases all occur
-    centres = rng.uniform(-1.5, 1.5, (n, dim))
-    positions = rng.uniform(-2.5, 2.5, (n, slots, dim))
-    radii = rng.uniform(0.05, 0.4, (n, slots))
-    mask = rng.random((n, slots)) < 0.7
-    obstacles = T.Obstacles(positions, radii, mask)
-    r_min = rng.uniform(0.2, 0.4, n)
-    r_max = r_min + rng.uniform(0.1, 0.4, n)
-    params = T.TubeParams(target=rng.uniform(-3, 3, (n, dim)), t_c=rng.uniform(1, 10, n),
-                          social=rng.uniform(0.05, 0.95, n), h1=rng.uniform(0.2, 2.0, n),
-                          h2=rng.uniform(0.1, 1, n), h3=rng.uniform(0.1, 1, n),
-                          hhat2=rng.uniform(0.01, 1, n), hhat3=rng.uniform(0.01, 1, n),
-                          r_min=r_min, r_max=r_max, nu=50 / r_max,
-                          b=rng.choice([0.0, 0.3, 1.0], n), literal_sif=literal)
+    centres, obstacles, params = random_case(rng, n, dim, slots, literal=literal)
     phi = T.pairwise_shares(params.social, params.t_c, t, params.b, literal)
     assert np.allclose(phi, R.shares_reference(params.social, params.t_c, t, params.b, literal),
                        atol=1e-12)
