@@ -48,9 +48,9 @@ def mpe_rate(n: int, steps: int, repeats: int) -> float | None:
         return None
     env = simple_spread_v3.parallel_env(N=n, max_cycles=10**9)
     env.reset(seed=0)
-    rng = np.random.default_rng(0)
+    for a in env.agents:
+        env.action_space(a).seed(0)  # the same pre-drawn actions every run
     pool = [{a: env.action_space(a).sample() for a in env.agents} for _ in range(64)]
-    del rng
     for i in range(100):
         env.step(pool[i % 64])
     rates = []

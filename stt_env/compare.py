@@ -387,13 +387,12 @@ def narrow_passage_study(out_dir: Path, methods=("sbc", "stt"), seed: int = 0) -
     from policies import make_policy
     from stt_env import nav2d_v0
 
+    from .evaluation import run_episode
     from .plotting import _draw, _limits  # noqa: PLC2701 - same package
 
     out, results = {}, {}
     for m in methods:
         env = nav2d_v0.parallel_env(scenario="narrow_passage", social=[0.1, 0.9])
-        from .evaluation import run_episode
-
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             res = run_episode(env, make_policy(m, env), seed=seed, policy_name=m)

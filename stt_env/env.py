@@ -148,7 +148,6 @@ class NavEnv(ParallelEnv):
         self.monitor = TRASMonitor(task.t_c, task.target, task.target_radius, self.dt)
         self.agents = list(self.possible_agents)
         self.alive = np.ones(n, dtype=bool)
-        self.entered = np.zeros(n, dtype=bool)
         self.clipped_steps = np.zeros(n, dtype=np.int64)
         self.specs = [task.agent_spec(k, self.dt) for k in range(n)]
         self._geom = self._sense()

@@ -37,12 +37,12 @@ class TRASMonitor:
         self.min_clearance_ao = np.full(n, np.inf)
         self.first_contact_time = np.inf
 
-    def in_target(self, pos: np.ndarray) -> np.ndarray:
-        return np.linalg.norm(pos - self.target, axis=1) <= self.target_radius
+    def target_distance(self, pos: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(pos - self.target, axis=1)
 
     def observe_start(self, pos: np.ndarray, geom) -> None:
         """Record the initial state (time 0) without counting a step."""
-        inside = self.in_target(pos)
+        inside = self.target_distance(pos) <= self.target_radius
         self.last_outside[~inside] = 0.0
         self._clearances(geom)
 
@@ -54,7 +54,7 @@ class TRASMonitor:
         """Record the state at time ``t`` after a step; return per-agent arrays."""
         self.steps += 1
         self.t = t
-        dist = np.linalg.norm(pos - self.target, axis=1)
+        dist = self.target_distance(pos)
         inside = dist <= self.target_radius
         collided = contacts.agents_in_contact()
         if collided.any():
