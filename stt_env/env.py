@@ -30,6 +30,11 @@ DEFAULT_REWARD_WEIGHTS = {
     # max(0, comfort - gap_kl), plus max(0, comfort - gap) for obstacles: the
     # altruist bears most of the closeness of an egoist (as eq. SIF splits effort)
     "proximity": 0.0,
+    # per metre of path travelled beyond the distance to target gained this step
+    # (>= 0 by the triangle inequality): makes a detour a cost borne by whoever
+    # makes it, so yielding is a sacrifice (progress alone telescopes, so a detour
+    # would only cost discounting)
+    "detour": 0.0,
 }
 
 
@@ -153,6 +158,7 @@ class NavEnv(ParallelEnv):
         self._geom = self._sense()
         self.monitor.observe_start(self.pos, self._geom)
         self._dist = np.linalg.norm(self.pos - task.target, axis=1)
+        self._prev_pos = self.pos
         self.entered = self._dist <= task.target_radius
         self.overlays = {}
         obs = self._observe()
@@ -221,11 +227,16 @@ class NavEnv(ParallelEnv):
         done_now = collided & self.alive if self.terminate_on_collision else np.zeros_like(collided)
         # Columns become Python lists once, then one dict literal per agent (the
         # fastest way to build the PettingZoo dicts, the per-agent work that remains).
-        live = [self._index[a] for a in self.agents]
         agents, specs, t = self.agents, self.specs, self.t
+        if len(agents) == len(self.possible_agents):   # all alive: rows in agent order
+            live = slice(None)
+            keys = range(len(agents))
+        else:
+            live = keys = [self._index[a] for a in agents]
         col = [np.asarray(v)[live].tolist() for v in (
             collided, per_agent["in_target"], self._geom.clearance_aa, self._geom.clearance_ao, clipped,
-            terms["progress"], terms["reach"], terms["collision"], terms["late"], terms["proximity"])]
+            terms["progress"], terms["reach"], terms["collision"], terms["late"], terms["proximity"],
+            terms["detour"])]
         rewards = dict(zip(agents, rewards_arr[live].tolist()))
         dones = done_now[live].tolist()
         terminations = dict(zip(agents, dones))
@@ -235,8 +246,8 @@ class NavEnv(ParallelEnv):
                 "tras": {"collided": c, "in_target": inside, "clearance_agents": c_aa,
                          "clearance_obstacles": c_ao, "action_clipped": clip, "t": t},
                 "reward_terms": {"progress": r_p, "reach": r_r, "collision": r_c, "late": r_l,
-                                 "proximity": r_x}}
-            for a, k, c, inside, c_aa, c_ao, clip, r_p, r_r, r_c, r_l, r_x in zip(agents, live, *col)
+                                 "proximity": r_x, "detour": r_d}}
+            for a, k, c, inside, c_aa, c_ao, clip, r_p, r_r, r_c, r_l, r_x, r_d in zip(agents, keys, *col)
         }
         self.alive &= ~done_now
         if truncate:
@@ -273,7 +284,12 @@ class NavEnv(ParallelEnv):
             "late": -wts["late"] * self.dt * late,
             "proximity": -wts["proximity"] * self.dt * self._geom.discomfort,
         }
-        self._dist = dist
+        if wts["detour"]:
+            travelled = np.linalg.norm(self.pos - self._prev_pos, axis=1)
+            terms["detour"] = -wts["detour"] * np.maximum(travelled - (self._dist - dist), 0.0)
+        else:  # skipped on the default path: no cost for a zero weight
+            terms["detour"] = np.zeros_like(dist)
+        self._dist, self._prev_pos = dist, self.pos
         return sum(terms.values()), terms
 
     def state(self) -> np.ndarray:

@@ -207,7 +207,7 @@ def test_infos_carry_task_tras_and_reward_terms():
     for a in env.agents:
         assert set(infos[a]["tras"]) >= {"collided", "in_target", "clearance_agents", "clearance_obstacles"}
         terms = infos[a]["reward_terms"]
-        assert set(terms) == {"progress", "reach", "collision", "late", "proximity"}
+        assert set(terms) == {"progress", "reach", "collision", "late", "proximity", "detour"}
         assert rewards[a] == pytest.approx(sum(terms.values()))
 
 
@@ -334,6 +334,31 @@ def test_proximity_term_splits_discomfort_by_social_share():
     alt, ego = (infos[a]["reward_terms"]["proximity"] for a in ("agent_0", "agent_1"))
     assert alt < ego < 0.0
     assert alt / ego == pytest.approx(9.0)
+
+
+def test_detour_term_charges_path_beyond_progress():
+    """Moving straight at the target costs no detour; moving sideways costs the
+    whole path, less the (second-order) distance gained."""
+    env = nav2d_v0.parallel_env(scenario="random_swap", n_agents=2, reward_weights={"detour": 2.0})
+    obs, infos = env.reset(seed=0)
+    base = env.unwrapped
+    heading = base.task.target - base.pos
+    heading /= np.linalg.norm(heading, axis=1, keepdims=True)
+    sideways = np.stack([-heading[:, 1], heading[:, 0]], axis=1)
+    speed = 0.5 * base.task.action_bound
+    straight = {a: (speed * heading[k]).astype(np.float32) for k, a in enumerate(env.agents)}
+    _, _, _, _, infos = env.step(straight)
+    for a in env.agents:
+        assert infos[a]["reward_terms"]["detour"] == pytest.approx(0.0, abs=1e-6)
+    before = base.pos.copy()
+    side = {a: (speed * sideways[k]).astype(np.float32) for k, a in enumerate(env.agents)}
+    _, _, _, _, infos = env.step(side)
+    for k, a in enumerate(env.agents):
+        path = np.linalg.norm(base.pos[k] - before[k])
+        gained = infos[a]["reward_terms"]["progress"]
+        assert path > 0.0
+        assert infos[a]["reward_terms"]["detour"] == pytest.approx(-2.0 * (path - gained), rel=1e-9)
+        assert infos[a]["reward_terms"]["detour"] < -1.5 * path
 
 
 def test_contact_flag_ends_when_bodies_separate():

@@ -150,6 +150,32 @@ def test_policy_grid_and_all_pairs_identical(dim):
     assert pg.diagnostics.summary() == pp.diagnostics.summary()
 
 
+def test_policy_neighbour_list_outgrowing_its_buffer_changes_nothing():
+    """A neighbour list longer than its buffer is used for the step, then the
+    buffer is enlarged and the list rebuilt: same actions and tubes as a roomy buffer."""
+    from stt_env import nav2d_v0
+    dense = dict(layout="disc", swap="pairs")         # neighbours from the first step
+    roomy, pr = _policy_run(nav2d_v0, 60, 40, **dense)
+    env = nav2d_v0.parallel_env(scenario="random_swap", n_agents=60, **dense)
+    from policies import make_policy
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        pol = make_policy("stt", env)
+        obs, infos = env.reset(seed=0)
+        pol.reset(obs, infos)
+    pol._k_idx = np.zeros(1, dtype=np.int64)
+    grown = []
+    for (a1, c1, r1) in roomy:
+        actions = pol.act(obs)
+        grown.append(pol._k_idx.size)
+        a2 = np.array([actions[a] for a in env.possible_agents])
+        assert np.array_equal(a1, a2)
+        assert np.array_equal(c1, pol.tubes[0]) and np.array_equal(r1, pol.tubes[1])
+        obs, *_ = env.step(actions)
+    assert max(grown) > 1                    # it did outgrow and grow
+    assert pol.diagnostics.summary() == pr.diagnostics.summary()
+
+
 @pytest.mark.parametrize("dim", [2, 3])
 def test_policy_step_matches_oracles(dim):
     """STTPolicy.act (one compiled call) = radii_reference + control_reference +

@@ -124,15 +124,26 @@ def log_decay(t_c, t, b):
 
 
 @njit(**_JIT)
-def pair_share(literal, s_k, s_l, lw_k, lw_l, ld_k):
-    """phi^(k,l) (eq. SIF; DESIGN §3.1).  lw = ln s + ln decay, ld_k = ln decay_k.
+def sif_weight(s, ld):
+    """w = s decay(t) (eq. SIF), with ld = ln decay; exactly s before t_c."""
+    return s if ld == 0.0 else s * math.exp(ld)
 
-    Default: w_k / (w_k + w_l) = (1 + tanh((lw_k - lw_l)/2)) / 2 (sums to one,
-    no 0/0, no underflow); both weights zero (b = 0 after both t_c): s_k/(s_k+s_l).
-    literal: the paper's s_k/(s_k + s_l) decay_k(t).
+
+@njit(**_JIT)
+def pair_share(literal, s_k, s_l, w_k, w_l, lw_k, lw_l, ld_k):
+    """phi^(k,l) (eq. SIF; DESIGN §3.1).  w = s decay (sif_weight), lw = ln w,
+    ld_k = ln decay_k.
+
+    Default: w_k / (w_k + w_l) (sums to one); when both weights are below the
+    normal range (decays underflowed) the same ratio from the logs,
+    (1 + tanh((lw_k - lw_l)/2)) / 2, and with both zero (b = 0 after both t_c)
+    s_k/(s_k+s_l).  literal: the paper's s_k/(s_k + s_l) decay_k(t).
     """
     if literal:
         return s_k / (s_k + s_l) * math.exp(ld_k)
+    total = w_k + w_l
+    if total > 1e-300:                    # one division instead of a tanh per pair
+        return w_k / total
     diff = lw_k - lw_l
     if diff != diff:
         return s_k / (s_k + s_l)
@@ -183,6 +194,9 @@ def agent_dprime(dist, r_min_k, r_min_l, r_max_k, r_max_l, phi):
 def radius_from_exponents(exps, count, nu, floor):
     """r = -(1/nu) ln sum_i e^{exps_i} (eq. rad_sol), floored at gap_floor > 0."""
     top = exps[0]
+    if count == 1:                    # nothing near: r = r_max, no exp/log needed
+        r = -top / nu
+        return r if r > floor else floor
     for i in range(1, count):
         if exps[i] > top:
             top = exps[i]
@@ -342,13 +356,20 @@ def transformed(e, delta):
         e = bound
     elif e < -bound:
         e = -bound
-    return math.log1p(e) - math.log1p(-e), e
+    # ln((1 + e)/(1 - e)) = log1p(2e/(1 - e)): one logarithm instead of two
+    return math.log1p(2.0 * e / (1.0 - e)), e
 
 
 @njit(**_JIT)
 def funnel(t, p, q, mu):
     """gamma_z(t) = (p - q) e^{-mu t} + q (Stage z of eq. Control_ras)."""
-    return (p - q) * math.exp(-mu * t) + q
+    return funnel_decayed(p, q, math.exp(-mu * t))
+
+
+@njit(**_JIT)
+def funnel_decayed(p, q, decay):
+    """gamma_z from decay = e^{-mu t} (shared by funnels with one rate mu)."""
+    return (p - q) * decay + q
 
 
 @njit(**_JIT_INLINE)
@@ -430,6 +451,8 @@ def control_rows(dim, C, y, x2, c, radius, p, q, mu, t, dt, low, high, delta,
     (One loop over the agents: per-agent calls with many array arguments would
     cost more than the arithmetic.)
     """
+    last_mu = math.nan
+    decay = 1.0
     for k in range(y.shape[0]):
         distance, e_raw, overshoot = stage1(k, dim, y, c, radius[k], C[k, C_RHO], C[k, C_K1],
                                             dt, delta, r2)
@@ -444,7 +467,10 @@ def control_rows(dim, C, y, x2, c, radius, p, q, mu, t, dt, low, high, delta,
             vlim = C[k, C_VLIM]
             shrink = vlim / speed if speed > vlim else 1.0
             for i in range(dim):
-                gamma = funnel(t, p[k, i], q[k, i], mu[k, i])
+                if mu[k, i] != last_mu:          # the funnels mostly share one rate
+                    last_mu = mu[k, i]
+                    decay = math.exp(-last_mu * t)
+                gamma = funnel_decayed(p[k, i], q[k, i], decay)
                 u, e2, limited = stage2_coord(x2[k, i], r2[k, i] * shrink, gamma, C[k, C_K2],
                                               dt, delta)
                 scratch[k, i] = u
@@ -665,25 +691,31 @@ def min_pair_gap(c, dim, a, use_grid):
 # whole-system kernels
 # ==========================================================================
 @njit(**_JIT)
-def _log_weights(P, t, lw, ld):
+def _log_weights(P, t, lw, ld, w):
     for k in range(P.shape[0]):
         ld[k] = log_decay(P[k, P_TC], t, P[k, P_B])
         lw[k] = P[k, P_LOGS] + ld[k]
+        w[k] = sif_weight(P[k, P_S], ld[k])
 
 
 @njit(**_JIT)
-def radii_from_list(c, t, P, dim, literal, obs_pos, obs_rad, obs_mask, ptr, idx, radii):
-    """Closed-form radii of all tubes at time t (eq. rad_sol), neighbours from the list."""
+def scratch_size(n, slots):
+    """Floats of scratch radii_from_list and advance_tubes carve (one after the other)."""
+    return 11 * n + 4 * slots + (n + slots + 1)
+
+
+@njit(**_JIT)
+def radii_from_list(c, t, P, dim, literal, obs_pos, obs_rad, obs_mask, ptr, idx, radii,
+                    scratch):
+    """Closed-form radii of all tubes at time t (eq. rad_sol), neighbours from the list.
+    ``scratch``: >= scratch_size(n, slots) floats (no allocation per call)."""
     n = c.shape[0]
     slots = obs_rad.shape[1]
-    lw = np.empty(n)
-    ld = np.empty(n)
-    _log_weights(P, t, lw, ld)
-    width = 1 + slots
-    for k in range(n):
-        if ptr[k + 1] - ptr[k] + 1 + slots > width:
-            width = ptr[k + 1] - ptr[k] + 1 + slots
-    exps = np.empty(width)
+    lw = scratch[0:n]
+    ld = scratch[n:2 * n]
+    w = scratch[2 * n:3 * n]
+    _log_weights(P, t, lw, ld, w)
+    exps = scratch[3 * n:4 * n + slots + 1]        # 1 + at most n - 1 agents + slots
     for k in range(n):
         nu = P[k, P_NU]
         r_max_k = P[k, P_RMAX]
@@ -703,7 +735,7 @@ def radii_from_list(c, t, P, dim, literal, obs_pos, obs_rad, obs_mask, ptr, idx,
             l = idx[s]
             dist = _dist(c, k, l)
             if near_agent(dist, r_max_k, P[l, P_RMAX]):
-                phi = pair_share(literal, P[k, P_S], P[l, P_S], lw[k], lw[l], ld[k])
+                phi = pair_share(literal, P[k, P_S], P[l, P_S], w[k], w[l], lw[k], lw[l], ld[k])
                 exps[m] = -nu * agent_dprime(dist, P[k, P_RMIN], P[l, P_RMIN], r_max_k,
                                              P[l, P_RMAX], phi)
                 m += 1
@@ -713,15 +745,17 @@ def radii_from_list(c, t, P, dim, literal, obs_pos, obs_rad, obs_mask, ptr, idx,
 @njit(**_JIT)
 def advance_tubes(c, t, dt, substeps, P, target, dim, literal, hold, theta,
                   obs_pos, obs_rad, obs_mask, ptr, idx, ref, built, skin, use_grid,
-                  want_gaps, capped):
+                  want_gaps, capped, scratch):
     """Advance all centres c (n, 3) in place from t to t + dt (obstacles frozen).
 
     Each sub-step of length h (Lie splitting, DESIGN §3.2-3.3): repulsion of eq.
     cen_dynamic at the sub-step start (shares with arrived rows zeroed when
     ``hold``), capped to max_avoid_speed, then the exact goal flow; the
     displacement is scaled so no barrier gap closes by more than theta (agents:
-    theta/2 each) and to |Delta| <= max_step.  Sub-steps starting with a crossed
-    margin are counted.  ``capped`` (n,) is OR-ed.
+    theta/2 each) and to |Delta| <= max_step.  After t_c a tube that nothing
+    pushes is moved back onto its target (decision 11 of docs/decisions.md).  Sub-steps starting with a crossed
+    margin are counted.  ``capped`` (n,) is OR-ed.  ``scratch``: >= scratch_size(n,
+    slots) floats.
 
     Returns (violations, min obstacle gap, min agent gap, ptr, idx, ref, rebuilds);
     the two minima are exact over all pairs when want_gaps, else NaN.
@@ -729,9 +763,10 @@ def advance_tubes(c, t, dt, substeps, P, target, dim, literal, hold, theta,
     n = c.shape[0]
     slots = obs_rad.shape[1]
     h = dt / substeps
-    lw = np.empty(n)
-    ld = np.empty(n)
-    new = np.empty((n, 3))
+    lw = scratch[0:n]
+    ld = scratch[n:2 * n]
+    w = scratch[2 * n:3 * n]
+    new = scratch[3 * n:6 * n].reshape((n, 3))
     violations = 0
     min_obs = INF
     min_agents = INF
@@ -746,7 +781,13 @@ def advance_tubes(c, t, dt, substeps, P, target, dim, literal, hold, theta,
             span_min = span
         if span > span_top:
             span_top = span
-    r_max = P[:, P_RMAX].copy()
+    r_max = scratch[6 * n:7 * n]
+    for k in range(n):
+        r_max[k] = P[k, P_RMAX]
+    # geometry (distance, unit vector) of agent k's listed neighbours and obstacle
+    # slots, computed once in the repulsion loop and reused by the gap limiter
+    geo_a = scratch[7 * n:11 * n].reshape((n, 4))
+    geo_o = scratch[11 * n:11 * n + 4 * slots].reshape((slots, 4))
     for i in range(substeps):
         t_i = t + i * h
         if not list_still_valid(c, ref, skin, built):
@@ -754,7 +795,7 @@ def advance_tubes(c, t, dt, substeps, P, target, dim, literal, hold, theta,
             ref = c.copy()
             built = True
             rebuilds += 1
-        _log_weights(P, t_i, lw, ld)
+        _log_weights(P, t_i, lw, ld, w)
         listed_min = INF
         for k in range(n):
             ckx, cky, ckz = c[k, 0], c[k, 1], c[k, 2]
@@ -775,13 +816,17 @@ def advance_tubes(c, t, dt, substeps, P, target, dim, literal, hold, theta,
                 dy = cky - obs_pos[k, j, 1]
                 dz = ckz - obs_pos[k, j, 2]
                 dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+                ux, uy, uz = unit_or_axis(dx, dy, dz, dist)
+                geo_o[j, 0] = dist
+                geo_o[j, 1] = ux
+                geo_o[j, 2] = uy
+                geo_o[j, 3] = uz
                 gap = obstacle_gap(dist, obs_rad[k, j], r_min_k)
                 if gap <= 0.0:
                     violations += 1
                 if gap < min_obs:
                     min_obs = gap
                 if near_obstacle(dist, obs_rad[k, j], r_max_k):
-                    ux, uy, uz = unit_or_axis(dx, dy, dz, dist)
                     ax, ay, az = obstacle_term(ux, uy, uz, dist, obs_rad[k, j], r_min_k, r_max_k,
                                                floor, P[k, P_H2], P[k, P_H3], gx, gy, gz,
                                                g_norm, dim)
@@ -792,6 +837,12 @@ def advance_tubes(c, t, dt, substeps, P, target, dim, literal, hold, theta,
             for s in range(ptr[k], ptr[k + 1]):                      # neighbours
                 l = idx[s]
                 dist = _dist(c, k, l)
+                ux, uy, uz = unit_or_axis(ckx - c[l, 0], cky - c[l, 1], ckz - c[l, 2], dist)
+                m = s - ptr[k]
+                geo_a[m, 0] = dist
+                geo_a[m, 1] = ux
+                geo_a[m, 2] = uy
+                geo_a[m, 3] = uz
                 if l > k:
                     gap = agent_gap(dist, r_min_k, P[l, P_RMIN])
                     if gap <= 0.0:
@@ -801,8 +852,8 @@ def advance_tubes(c, t, dt, substeps, P, target, dim, literal, hold, theta,
                 if near_agent(dist, r_max_k, P[l, P_RMAX]):
                     share = 0.0
                     if not arrived:
-                        share = pair_share(literal, P[k, P_S], P[l, P_S], lw[k], lw[l], ld[k])
-                    ux, uy, uz = unit_or_axis(ckx - c[l, 0], cky - c[l, 1], ckz - c[l, 2], dist)
+                        share = pair_share(literal, P[k, P_S], P[l, P_S], w[k], w[l], lw[k], lw[l],
+                                           ld[k])
                     ax, ay, az = agent_term(ux, uy, uz, dist, r_min_k, P[l, P_RMIN], r_max_k,
                                             P[l, P_RMAX], floor, P[k, P_HH2], P[k, P_HH3],
                                             share, dim)
@@ -816,9 +867,16 @@ def advance_tubes(c, t, dt, substeps, P, target, dim, literal, hold, theta,
             py = cky + h * (fy * sc)
             pz = ckz + h * (fz * sc)
             if factor == 1.0:                    # after t_c (or h = 0): no goal flow
-                dx = px - ckx
-                dy = py - cky
-                dz = pz - ckz
+                if fx == 0.0 and fy == 0.0 and fz == 0.0 and not t_i < P[k, P_TC]:
+                    # nothing pushes an arrived tube: back onto eta (decision 11),
+                    # closing a lag the limiter left at t_c or a push since
+                    dx = target[k, 0] - ckx
+                    dy = target[k, 1] - cky
+                    dz = target[k, 2] - ckz
+                else:
+                    dx = px - ckx
+                    dy = py - cky
+                    dz = pz - ckz
             else:
                 dx = target[k, 0] + (px - target[k, 0]) * factor - ckx
                 dy = target[k, 1] + (py - target[k, 1]) * factor - cky
@@ -828,22 +886,17 @@ def advance_tubes(c, t, dt, substeps, P, target, dim, literal, hold, theta,
             for j in range(slots):
                 if not obs_mask[k, j]:
                     continue
-                ox = ckx - obs_pos[k, j, 0]
-                oy = cky - obs_pos[k, j, 1]
-                oz = ckz - obs_pos[k, j, 2]
-                dist = math.sqrt(ox * ox + oy * oy + oz * oz)
-                ux, uy, uz = unit_or_axis(ox, oy, oz, dist)
-                ratio = limit_ratio(ux, uy, uz, obstacle_gap(dist, obs_rad[k, j], r_min_k),
+                ratio = limit_ratio(geo_o[j, 1], geo_o[j, 2], geo_o[j, 3],
+                                    obstacle_gap(geo_o[j, 0], obs_rad[k, j], r_min_k),
                                     dx, dy, dz, theta)
                 if ratio < scale:
                     scale = ratio
             length = math.sqrt(dx * dx + dy * dy + dz * dz)
             if 2.0 * length / theta * (1.0 + 1e-9) < (r_max_k - r_min_k) + span_min:
                 for s in range(ptr[k], ptr[k + 1]):
-                    l = idx[s]
-                    dist = _dist(c, k, l)
-                    ux, uy, uz = unit_or_axis(ckx - c[l, 0], cky - c[l, 1], ckz - c[l, 2], dist)
-                    ratio = limit_ratio(ux, uy, uz, agent_gap(dist, r_min_k, P[l, P_RMIN]),
+                    m = s - ptr[k]
+                    ratio = limit_ratio(geo_a[m, 1], geo_a[m, 2], geo_a[m, 3],
+                                        agent_gap(geo_a[m, 0], r_min_k, P[idx[s], P_RMIN]),
                                         dx, dy, dz, 0.5 * theta)
                     if ratio < scale:
                         scale = ratio
@@ -889,7 +942,8 @@ def step_tubes_kernel(c, t, dt, substeps, P, target, dim, literal, hold, theta,
     idx = np.zeros(1, dtype=np.int64)
     viol, min_obs, min_agents, ptr, idx, ref, _ = advance_tubes(
         c, t, dt, substeps, P, target, dim, literal, hold, theta, obs_pos, obs_rad, obs_mask,
-        ptr, idx, c, False, skin, use_grid, True, capped)
+        ptr, idx, c, False, skin, use_grid, True, capped,
+        np.empty(scratch_size(n, obs_rad.shape[1])))
     return capped, viol, min_obs, min_agents
 
 
@@ -899,7 +953,8 @@ def radii_kernel(c, t, P, dim, literal, obs_pos, obs_rad, obs_mask, use_grid):
     n = c.shape[0]
     ptr, idx = build_neighbour_list(c, dim, P[:, P_RMAX].copy(), 0.0, use_grid)
     radii = np.empty(n)
-    radii_from_list(c, t, P, dim, literal, obs_pos, obs_rad, obs_mask, ptr, idx, radii)
+    radii_from_list(c, t, P, dim, literal, obs_pos, obs_rad, obs_mask, ptr, idx, radii,
+                    np.empty(scratch_size(n, obs_rad.shape[1])))
     return radii
 
 
@@ -923,26 +978,83 @@ NO = 4
 OS_RADII, OS_RATIO, OS_BODY = range(3)
 NOS = 3
 
+# policy_step's two workspaces.  A numba call costs ~0.25 us per array argument
+# (type check + unboxing) and ~1 us per returned array, more than the whole
+# computation at n = 20, so the policy's state lives in one float64 and one int64
+# buffer carved into these regions (views on the Python side, same views here).
+W_C, W_V, W_P, W_CTRL, W_FPAR, W_REF, W_OV, W_OSC, W_SCAL, W_Y, W_X2, W_OPOS, W_ORAD, \
+    W_SCRATCH = range(14)
+NW = 14
+I_ROWS, I_COLS, I_PTR = range(3)
+NI = 3
+HEADER = NW + 1 + NI + 1          # the int workspace starts with both offset tables
+
 
 @njit(**_JIT)
-def policy_step(batch, rows, cols, c, V, P, C, fpar, ptr, idx, ref, ov, osc, flags, scalars):
+def workspace_layout(n, slots, ncols):
+    """Offsets (float regions W_*: NW + 1 entries, then int regions I_*: NI + 1
+    entries) of policy_step's workspaces for n agents, `slots` obstacle slots and
+    ncols observation columns.  The int offsets count from the start of the int
+    workspace, past this table."""
+    sizes_f = np.array([3 * n, NV * n * 3, n * NP, n * NC, NF, 3 * n, NO * n * 3, NOS * n, NS,
+                        3 * n, 3 * n, n * slots * 3, n * slots, scratch_size(n, slots)])
+    sizes_i = np.array([n, ncols, n + 1])
+    out = np.zeros(HEADER, dtype=np.int64)
+    for w in range(NW):
+        out[w + 1] = out[w] + sizes_f[w]
+    out[NW + 1] = HEADER
+    for i in range(NI):
+        out[NW + 2 + i] = out[NW + 1 + i] + sizes_i[i]
+    return out
+
+
+@njit(**_JIT_INLINE)
+def _fregion(fws, iws, w):
+    return fws[iws[w]:iws[w + 1]]
+
+
+@njit(**_JIT_INLINE)
+def _iregion(iws, i):
+    return iws[iws[NW + 1 + i]:iws[NW + 2 + i]]
+
+
+@njit(**_JIT)
+def policy_step(batch, fws, iws, idx, flags, actions):
     """One whole STT policy step for all agents (STTPolicy.act).
 
-    Inputs: ``batch`` (B, size) raw observation vectors; ``rows`` (n,) the batch
-    row of each agent (-1: absent -- output on its centre, nothing sensed);
-    ``cols`` the observation columns of pos (d), vel (d), obs_rel_pos (M d),
-    obs_radius (M), obs_mask (M); c (n, 3) the tube centres at t (advanced in
-    place); V static vectors (V_*), P tube and C control parameters; fpar (F_*).
+    Inputs: ``batch`` (B, size) raw observation vectors; ``fws`` / ``iws`` the
+    float and int workspaces laid out by :func:`workspace_layout`: the tube
+    centres c (n, 3) at t (advanced in place), V static vectors (V_*), P tube and
+    C control parameters, fpar (F_*), the neighbour list's reference centres and
+    pointers, the outputs, ``rows`` (n,) the batch row of each agent (-1: absent --
+    output on its centre, nothing sensed) and ``cols`` the observation columns of
+    pos (d), vel (d), obs_rel_pos (M d), obs_radius (M), obs_mask (M).  ``idx`` is
+    the neighbour list (capacity: its length).
 
     1. radii r(t) of all tubes from the centres c(t) (eq. rad_sol);
     2. control of every agent from y(t), x2(t) and Gamma(t) (eq. Control_ras);
     3. diagnostics (S_*) -> scalars;
     4. all centres advanced to t + dt (eq. cen_dynamic).
     Outputs: ov (O_*: centres at t, action, r2, scratch), osc (OS_*: radii, ||y-c||/r,
-    body error), flags (n, 5): F_* and capped.  ptr and ref are updated in place
-    when the neighbour list is rebuilt.  Returns (idx, actions (n, d) float32).
+    body error), flags (n, 5): F_* and capped, ``actions`` (n, d) float32.
+    Returns 0, or the length the neighbour list needs when it outgrew ``idx``
+    (the caller then enlarges idx and clears F_BUILT, so the next step rebuilds).
     """
-    n = c.shape[0]
+    fpar = _fregion(fws, iws, W_FPAR)
+    n = int(iws[NW + 2 + I_ROWS] - iws[NW + 1 + I_ROWS])
+    c = _fregion(fws, iws, W_C).reshape((n, 3))
+    V = _fregion(fws, iws, W_V).reshape((NV, n, 3))
+    P = _fregion(fws, iws, W_P).reshape((n, NP))
+    C = _fregion(fws, iws, W_CTRL).reshape((n, NC))
+    ref = _fregion(fws, iws, W_REF).reshape((n, 3))
+    ov = _fregion(fws, iws, W_OV).reshape((NO, n, 3))
+    osc = _fregion(fws, iws, W_OSC).reshape((NOS, n))
+    scalars = _fregion(fws, iws, W_SCAL)
+    y = _fregion(fws, iws, W_Y).reshape((n, 3))
+    x2 = _fregion(fws, iws, W_X2).reshape((n, 3))
+    rows = _iregion(iws, I_ROWS)
+    cols = _iregion(iws, I_COLS)
+    ptr = _iregion(iws, I_PTR)
     dim = int(fpar[F_DIM])
     t = fpar[F_T]
     substeps = int(fpar[F_SUBSTEPS])
@@ -952,11 +1064,9 @@ def policy_step(batch, rows, cols, c, V, P, C, fpar, ptr, idx, ref, ov, osc, fla
     skin = fpar[F_SKIN]
     built = fpar[F_BUILT] > 0.5
     slots = (cols.shape[0] - 2 * dim) // (dim + 2)
+    obs_pos = _fregion(fws, iws, W_OPOS).reshape((n, slots, 3))
+    obs_rad = _fregion(fws, iws, W_ORAD).reshape((n, slots))
     # ---- observations -> outputs y, velocities x2 and sensed obstacles (absolute)
-    y = np.zeros((n, 3))
-    x2 = np.zeros((n, 3))
-    obs_pos = np.zeros((n, slots, 3))
-    obs_rad = np.zeros((n, slots))
     obs_mask = np.zeros((n, slots), dtype=np.bool_)
     present = np.zeros(n, dtype=np.bool_)
     o_rel = 2 * dim
@@ -964,9 +1074,16 @@ def policy_step(batch, rows, cols, c, V, P, C, fpar, ptr, idx, ref, ov, osc, fla
     o_mask = o_rad + slots
     for k in range(n):
         r = rows[k]
+        for i in range(3):
+            y[k, i] = 0.0
+            x2[k, i] = 0.0
         if r < 0:
             for i in range(3):
                 y[k, i] = c[k, i]
+            for j in range(slots):
+                obs_rad[k, j] = 0.0
+                for i in range(3):
+                    obs_pos[k, j, i] = 0.0
             continue
         present[k] = True
         for i in range(dim):
@@ -979,6 +1096,7 @@ def policy_step(batch, rows, cols, c, V, P, C, fpar, ptr, idx, ref, ov, osc, fla
                 obs_pos[k, j, i] = y[k, i] + batch[r, cols[o_rel + j * dim + i]]
     # ---- neighbour list
     rebuilds = 0
+    stored = idx                     # the caller's list; a rebuilt one may not fit it
     if not list_still_valid(c, ref, skin, built):
         new_ptr, idx = build_neighbour_list(c, dim, P[:, P_RMAX].copy(), skin, use_grid)
         ptr[:] = new_ptr
@@ -993,7 +1111,8 @@ def policy_step(batch, rows, cols, c, V, P, C, fpar, ptr, idx, ref, ov, osc, fla
     ratio = osc[OS_RATIO]
     body = osc[OS_BODY]
     out_centres[:, :] = c
-    radii_from_list(c, t, P, dim, literal, obs_pos, obs_rad, obs_mask, ptr, idx, radii)
+    work = _fregion(fws, iws, W_SCRATCH)
+    radii_from_list(c, t, P, dim, literal, obs_pos, obs_rad, obs_mask, ptr, idx, radii, work)
     min_radius = INF
     min_obs_gap = INF
     max_ratio = 0.0
@@ -1035,15 +1154,20 @@ def policy_step(batch, rows, cols, c, V, P, C, fpar, ptr, idx, ref, ov, osc, fla
     capped = np.zeros(n, dtype=np.bool_)
     viol, _, _, ptr2, idx, ref2, more = advance_tubes(
         c, t, dt, substeps, P, V[V_TARGET], dim, literal, hold, fpar[F_THETA], obs_pos, obs_rad,
-        obs_mask, ptr, idx, ref, built, skin, use_grid, False, capped)
+        obs_mask, ptr, idx, ref, built, skin, use_grid, False, capped, work)
     if more > 0:
         ptr[:] = ptr2
         ref[:, :] = ref2
+    needed = 0
+    if rebuilds + more > 0:          # store the list in use at the end for the next step
+        if idx.shape[0] <= stored.shape[0]:
+            stored[:idx.shape[0]] = idx
+        else:
+            needed = idx.shape[0]
     any_capped = False
     for k in range(n):
         flags[k, 4] = capped[k]
         any_capped = any_capped or capped[k]
-    actions = np.empty((n, dim), dtype=np.float32)
     for k in range(n):
         for i in range(dim):
             actions[k, i] = action[k, i]
@@ -1056,7 +1180,7 @@ def policy_step(batch, rows, cols, c, V, P, C, fpar, ptr, idx, ref, ov, osc, fla
     scalars[S_ANY_LEFT] = 1.0 if any_left else 0.0
     scalars[S_ANY_CAPPED] = 1.0 if any_capped else 0.0
     scalars[S_REBUILDS] = rebuilds + more
-    return idx, actions
+    return needed
 
 
 # ==========================================================================
@@ -1067,14 +1191,17 @@ def shares_kernel(social, t_c, t, b, literal):
     n = social.shape[0]
     lw = np.empty(n)
     ld = np.empty(n)
+    w = np.empty(n)
     for k in range(n):
         ld[k] = log_decay(t_c[k], t, b[k])
         lw[k] = math.log(social[k]) + ld[k]
+        w[k] = sif_weight(social[k], ld[k])
     phi = np.zeros((n, n))
     for k in range(n):
         for l in range(n):
             if l != k:
-                phi[k, l] = pair_share(literal, social[k], social[l], lw[k], lw[l], ld[k])
+                phi[k, l] = pair_share(literal, social[k], social[l], w[k], w[l], lw[k], lw[l],
+                                       ld[k])
     return phi
 
 

@@ -258,25 +258,42 @@ class STTPolicy:
         n, dim = params.n, params.dim
         pad = kernels.pad3
         mu = cfg.mu[:, None] * np.ones(dim) if cfg.mu.ndim == 1 else cfg.mu
-        self._k_control = pack_control_params(self.order, self.body_radius, cfg.kappa1,
-                                              cfg.kappa2, self.velocity_cap, n)
+        control = pack_control_params(self.order, self.body_radius, cfg.kappa1,
+                                      cfg.kappa2, self.velocity_cap, n)
         V = np.zeros((kernels.NV, n, 3))
         V[kernels.V_TARGET] = params._target3
         for slot, value in ((kernels.V_P, self.funnel_p), (kernels.V_Q, self.funnel_q),
                             (kernels.V_MU, mu), (kernels.V_LOW, self.action_low),
                             (kernels.V_HIGH, self.action_high)):
             V[slot] = pad(value)
-        self._k_vectors = V
         # columns of pos, vel, obs_rel_pos, obs_radius, obs_mask in an observation
         probe = self._unpack_batch(np.arange(obs_size, dtype=np.float64)[None, :])
         names = ["pos", "vel"] + (["obs_rel_pos", "obs_radius", "obs_mask"]
                                   if "obs_radius" in probe else [])
-        self._k_cols = np.concatenate(
+        cols = np.concatenate(
             [np.asarray(probe[key][0], dtype=np.float64).reshape(-1) for key in names]
         ).round().astype(np.int64)
-        self._k_centres = pad(starts)
-        self._k_fpar = np.zeros(kernels.NF)
-        f = self._k_fpar
+        slots = (cols.size - 2 * dim) // (dim + 2)
+        # one float and one int workspace (kernels.workspace_layout); the attributes
+        # below are views into them, so the compiled step reads and writes them in place
+        layout = kernels.workspace_layout(n, slots, cols.size)
+        self._k_iws = np.zeros(layout[-1], dtype=np.int64)
+        self._k_iws[:kernels.HEADER] = layout
+        self._k_fws = np.zeros(layout[kernels.NW])
+
+        def region(w, *shape):
+            return self._k_fws[layout[w]:layout[w + 1]].reshape(shape)
+
+        def iregion(i):
+            base = kernels.NW + 1
+            return self._k_iws[layout[base + i]:layout[base + i + 1]]
+
+        self._k_centres = region(kernels.W_C, n, 3)
+        self._k_centres[:] = pad(starts)
+        region(kernels.W_V, kernels.NV, n, 3)[:] = V
+        region(kernels.W_P, n, kernels.NP)[:] = params._packed
+        region(kernels.W_CTRL, n, kernels.NC)[:] = control
+        self._k_fpar = f = region(kernels.W_FPAR, kernels.NF)
         f[kernels.F_DT] = self.dt
         f[kernels.F_SUBSTEPS] = self.system.substeps
         f[kernels.F_DIM] = dim
@@ -286,17 +303,19 @@ class STTPolicy:
         f[kernels.F_DELTA] = cfg.error_clip
         f[kernels.F_SKIN] = 0.5 * float(params.r_max.max())
         f[kernels.F_USE_GRID] = float(kernels.use_grid_for(n))
-        self._k_rows_all = np.arange(n, dtype=np.int64)
-        self._k_ptr = np.zeros(n + 1, dtype=np.int64)
-        self._k_idx = np.zeros(1, dtype=np.int64)
-        self._k_ref = self._k_centres.copy()
+        region(kernels.W_REF, n, 3)[:] = self._k_centres
+        self._k_rows = iregion(kernels.I_ROWS)
+        self._k_rows[:] = np.arange(n)
+        self._k_rows_all = True          # rows hold 0..n-1 (the env's usual dict)
+        iregion(kernels.I_COLS)[:] = cols
+        self._k_idx = np.zeros(max(8 * n, 1), dtype=np.int64)   # capacity; grown on demand
         # outputs (reused every step; the public views copy them)
-        self._k_ov = np.zeros((kernels.NO, n, 3))
+        self._k_ov = region(kernels.W_OV, kernels.NO, n, 3)
         self._k_ov[kernels.O_CENTRES] = self._k_centres
-        self._k_osc = np.zeros((kernels.NOS, n))
+        self._k_osc = region(kernels.W_OSC, kernels.NOS, n)
         self._k_osc[kernels.OS_RADII] = radii
         self._k_flags = np.zeros((n, 5), dtype=np.bool_)
-        self._k_scalars = np.zeros(kernels.NS)
+        self._k_scalars = region(kernels.W_SCAL, kernels.NS)
         self._k_built = False
         self._control_buffers = None
         self._centres_now = self._k_ov[kernels.O_CENTRES]
@@ -316,14 +335,18 @@ class STTPolicy:
             raise RuntimeError("call reset(obs, infos) before act(obs)")
         params, system = self.params, self.system
         n = params.n
+        rows = self._k_rows
         if len(obs) == n and list(obs) == self.agents:          # the env's usual dict
             present = self._all_present
             batch = np.concatenate(list(obs.values())).reshape(n, -1)
-            rows = self._k_rows_all
+            if not self._k_rows_all:
+                rows[:] = np.arange(n)
+                self._k_rows_all = True
         else:
             present = [k for k, a in enumerate(self.agents) if a in obs]
-            rows = np.full(n, -1, dtype=np.int64)
+            rows[:] = -1
             rows[present] = np.arange(len(present))
+            self._k_rows_all = False
             batch = (np.stack([np.asarray(obs[self.agents[k]]) for k in present]) if present
                      else np.zeros((0, 1), dtype=np.float32))
         f = self._k_fpar
@@ -331,11 +354,14 @@ class STTPolicy:
         f[kernels.F_TCTRL] = system.t - self.t_start
         f[kernels.F_BUILT] = 1.0 if self._k_built else 0.0
         # eq. rad_sol -> eq. Control_ras -> eq. cen_dynamic, all agents, one call
-        self._k_idx, actions = kernels.policy_step(
-            batch, rows, self._k_cols, self._k_centres, self._k_vectors, params._packed,
-            self._k_control, f, self._k_ptr, self._k_idx, self._k_ref, self._k_ov, self._k_osc,
-            self._k_flags, self._k_scalars)
-        self._k_built = True
+        actions = np.empty((n, params.dim), dtype=np.float32)   # fresh: the dict keeps rows
+        needed = kernels.policy_step(batch, self._k_fws, self._k_iws, self._k_idx,
+                                     self._k_flags, actions)
+        if needed:                 # the neighbour list outgrew its buffer: rebuild next step
+            self._k_idx = np.zeros(2 * needed, dtype=np.int64)
+            self._k_built = False
+        else:
+            self._k_built = True
         system.centres = self._k_centres[:, :params.dim].copy()
         system.steps += 1
         system.t = system.t0 + system.steps * self.dt

@@ -256,8 +256,9 @@ def pairwise_shares(social, t_c, t, b, literal: bool = False):
     phi_kl + phi_lk = 1 for every pair at every time -- the property the
     disjointness proof needs (d'_kl + d'_lk = ||c_k - c_l||, eq. rad_agent).
     Before either agent's t_c it equals the paper's s_k / (s_k + s_l).
-    Computed as 1/2 (1 + tanh((ln w_k - ln w_l)/2)): no 0/0, no underflow;
-    if both weights are exactly zero (b = 0 after both t_c) split by s.
+    Computed as w_k / (w_k + w_l), or as 1/2 (1 + tanh((ln w_k - ln w_l)/2))
+    when both weights have underflowed (no 0/0); if both weights are exactly
+    zero (b = 0 after both t_c) split by s.
 
     ``literal=True``: the paper's eq. SIF verbatim,
     phi_kl = s_k / (s_k + s_l) * decay_k(t) (shares need not sum to one).

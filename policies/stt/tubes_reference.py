@@ -47,6 +47,12 @@ def shares_reference(social, t_c, t, b, literal=False):
             if literal:
                 phi[k, l] = s_k / (s_k + s_l) * _decay(t_c[k], t, b[k])
                 continue
+            w_k = s_k * _decay(t_c[k], t, b[k])
+            w_l = s_l * _decay(t_c[l], t, b[l])
+            if w_k + w_l > 1e-300:
+                phi[k, l] = w_k / (w_k + w_l)
+                continue
+            # both weights underflowed: the same ratio from their logarithms
             lw_k = _log_weight(s_k, t_c[k], t, b[k])
             lw_l = _log_weight(s_l, t_c[l], t, b[l])
             if lw_k == -math.inf and lw_l == -math.inf:
@@ -194,8 +200,12 @@ def step_reference(centres, t, dt, params: TubeParams, obstacles: Obstacles, sub
             push = repulsion[k]
             if _norm(push) > params.max_avoid_speed[k]:      # TubeParams.max_avoid_speed
                 push = push * (params.max_avoid_speed[k] / _norm(push))
-            # repulsion first, then the exact goal flow (lands on eta at t_c)
-            delta = _goal_reference(c_k + h * push, t_i, h, k, params) - c_k
+            if t_i >= params.t_c[k] and not np.any(push):
+                # after t_c, nothing pushing: back onto eta (docs/decisions.md #11)
+                delta = params.target[k] - c_k
+            else:
+                # repulsion first, then the exact goal flow (lands on eta at t_c)
+                delta = _goal_reference(c_k + h * push, t_i, h, k, params) - c_k
             scale = 1.0
             for j in range(obstacles.slots):
                 if not obstacles.mask[k, j]:
