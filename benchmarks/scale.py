@@ -75,25 +75,31 @@ def main() -> None:
             steps = args.steps if n < 1000 else max(30, args.steps // 4)
             act_us, kernel_us = stt_step.measure(mod, n, steps, 10, **kw)
             rate = env_throughput.measure(mod, n, steps, args.repeats, **kw) * n
+            lean = env_throughput.measure(mod, n, steps, args.repeats, step_infos="arrays", **kw) * n
             peer = mpe_rate(n, args.steps, args.repeats) if dim == 2 and n <= 20 else None
             row = dict(dim=dim, n=n, act=float(np.median(act_us)),
                        kernel=float(np.median(kernel_us)) if kernel_us is not None else float("nan"),
-                       env=rate, peer=peer)
+                       env=rate, lean=lean, peer=peer)
             rows.append(row)
             print(f"{dim}D n={n:5d}: STT act {row['act']:8.1f} µs, kernel {row['kernel']:8.1f} µs; "
-                  f"env {rate:10,.0f} agent-steps/s" + (f"; MPE {peer:8,.0f} (x{rate / peer:.0f})" if peer else ""),
+                  f"env {rate:10,.0f} agent-steps/s ({lean:10,.0f} with step_infos='arrays')" + (f"; MPE {peer:8,.0f} (x{rate / peer:.0f})" if peer else ""),
                   flush=True)
     out = Path(args.out)
     lines = ["# Speed and scale", "",
              f"One run of `python benchmarks/scale.py` (steps {args.steps}, repeats {args.repeats}), medians; "
              f"machine {platform.machine()}, Python {platform.python_version()}. Goals (issue 6): {GOALS}.",
-             "n ≥ 100 uses the constant-density crowd layout.", "",
-             "| dim | n | STT act (µs) | STT kernel (µs) | env agent-steps/s | MPE simple_spread agent-steps/s | ours / MPE |",
-             "|---:|---:|---:|---:|---:|---:|---:|"]
+             "n ≥ 100 uses the constant-density crowd layout. *env*: default per-agent info dicts; "
+             "*env, arrays*: `step_infos=\"arrays\"` (same quantities as arrays, no per-agent dicts). "
+             "*STT kernel*: the compiled step measured inside the env loop (the env stepped between "
+             "calls, as a user runs it).", "",
+             "| dim | n | STT act (µs) | STT kernel (µs) | env agent-steps/s | env, arrays | "
+             "MPE simple_spread agent-steps/s | ours / MPE |",
+             "|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         peer = f"{r['peer']:,.0f}" if r["peer"] else "–"
         ratio = f"{r['env'] / r['peer']:.0f}×" if r["peer"] else "–"
-        lines.append(f"| {r['dim']}D | {r['n']} | {r['act']:.1f} | {r['kernel']:.1f} | {r['env']:,.0f} | {peer} | {ratio} |")
+        lines.append(f"| {r['dim']}D | {r['n']} | {r['act']:.1f} | {r['kernel']:.1f} | {r['env']:,.0f} | "
+                     f"{r['lean']:,.0f} | {peer} | {ratio} |")
     lines += ["", "![cost against n](scale.png)", ""]
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines))

@@ -35,7 +35,15 @@ DEFAULT_REWARD_WEIGHTS = {
     # makes it, so yielding is a sacrifice (progress alone telescopes, so a detour
     # would only cost discounting)
     "detour": 0.0,
+    # per second outside the target, times (1 - s_k): egoists are in a hurry,
+    # altruists can afford to wait (an asymmetric arrival incentive)
+    "urgency": 0.0,
 }
+
+
+# step_arrays keys in the order _full_infos unpacks them
+_INFO_COLUMNS = ("collided", "in_target", "clearance_agents", "clearance_obstacles",
+                 "action_clipped", *(f"reward_{name}" for name in DEFAULT_REWARD_WEIGHTS))
 
 
 class NavEnv(ParallelEnv):
@@ -56,6 +64,10 @@ class NavEnv(ParallelEnv):
     reward_weights: dict overriding :data:`DEFAULT_REWARD_WEIGHTS`.
     comfort_distance: clearance below which the proximity term acts.
     terminate_on_collision: end an agent's episode at its first contact.
+    step_infos: ``"full"`` (per-agent ``task``, ``tras`` and ``reward_terms`` dicts
+    at every step) or ``"arrays"`` (empty per-agent dicts; the same quantities as
+    (n,) arrays in ``env.unwrapped.step_arrays``). At n = 1000 the per-agent dicts
+    are ~40 % of a step; with ``"arrays"`` a step does no per-agent info work.
     render_mode: ``None``, ``"human"`` or ``"rgb_array"``; render_size: (W, H) pixels.
     """
 
@@ -68,6 +80,7 @@ class NavEnv(ParallelEnv):
                  disturbance: float = 0.0, obs_neighbors: int | None = None,
                  obs_obstacles: int | None = None, reward_weights: dict | None = None,
                  comfort_distance: float = 0.5, terminate_on_collision: bool = False,
+                 step_infos: str = "full",
                  render_mode: str | None = None, render_size: tuple[int, int] = (480, 480),
                  **scenario_kw):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -91,6 +104,10 @@ class NavEnv(ParallelEnv):
         self.reward_weights = {**DEFAULT_REWARD_WEIGHTS, **(reward_weights or {})}
         self.comfort_distance = float(comfort_distance)
         self.terminate_on_collision = bool(terminate_on_collision)
+        if step_infos not in ("full", "arrays"):
+            raise ValueError(f"step_infos must be 'full' or 'arrays', got {step_infos!r}")
+        self.step_infos = step_infos
+        self.step_arrays: dict[str, np.ndarray] = {}
         self.render_mode = render_mode
         self.render_size = tuple(render_size)
         self.metadata = {**self.metadata, "name": f"nav{self.dim}d_v0"}
@@ -161,6 +178,7 @@ class NavEnv(ParallelEnv):
         self._prev_pos = self.pos
         self.entered = self._dist <= task.target_radius
         self.overlays = {}
+        self.step_arrays = {}
         obs = self._observe()
         infos = {a: {"task": self.specs[k]} for k, a in enumerate(self.agents)}
         return obs, infos
@@ -225,30 +243,26 @@ class NavEnv(ParallelEnv):
         truncate = self.steps >= self.max_cycles
         collided = per_agent["collided"]
         done_now = collided & self.alive if self.terminate_on_collision else np.zeros_like(collided)
-        # Columns become Python lists once, then one dict literal per agent (the
-        # fastest way to build the PettingZoo dicts, the per-agent work that remains).
-        agents, specs, t = self.agents, self.specs, self.t
+        agents = self.agents
         if len(agents) == len(self.possible_agents):   # all alive: rows in agent order
             live = slice(None)
             keys = range(len(agents))
         else:
             live = keys = [self._index[a] for a in agents]
-        col = [np.asarray(v)[live].tolist() for v in (
-            collided, per_agent["in_target"], self._geom.clearance_aa, self._geom.clearance_ao, clipped,
-            terms["progress"], terms["reach"], terms["collision"], terms["late"], terms["proximity"],
-            terms["detour"])]
+        # every per-agent quantity of this step, (n,) arrays over possible_agents
+        self.step_arrays = arrays = {
+            "collided": collided, "in_target": per_agent["in_target"],
+            "clearance_agents": self._geom.clearance_aa,
+            "clearance_obstacles": self._geom.clearance_ao, "action_clipped": clipped,
+            **{f"reward_{name}": value for name, value in terms.items()}}
         rewards = dict(zip(agents, rewards_arr[live].tolist()))
         dones = done_now[live].tolist()
         terminations = dict(zip(agents, dones))
         truncations = dict.fromkeys(agents, truncate)
-        infos = {
-            a: {"task": specs[k],
-                "tras": {"collided": c, "in_target": inside, "clearance_agents": c_aa,
-                         "clearance_obstacles": c_ao, "action_clipped": clip, "t": t},
-                "reward_terms": {"progress": r_p, "reach": r_r, "collision": r_c, "late": r_l,
-                                 "proximity": r_x, "detour": r_d}}
-            for a, k, c, inside, c_aa, c_ao, clip, r_p, r_r, r_c, r_l, r_x, r_d in zip(agents, keys, *col)
-        }
+        if self.step_infos == "full":
+            infos = self._full_infos(agents, keys, live, arrays)
+        else:
+            infos = {a: {} for a in agents}
         self.alive &= ~done_now
         if truncate:
             self.agents = []
@@ -257,6 +271,22 @@ class NavEnv(ParallelEnv):
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terminations, truncations, infos
+
+    def _full_infos(self, agents, keys, live, arrays) -> dict:
+        """Per-agent info dicts: columns become Python lists once, then one dict
+        literal per agent (the fastest way to build them; still the largest
+        per-agent cost of a step, see ``step_infos``)."""
+        specs, t = self.specs, self.t
+        col = [np.asarray(arrays[key])[live].tolist() for key in _INFO_COLUMNS]
+        return {
+            a: {"task": specs[k],
+                "tras": {"collided": c, "in_target": inside, "clearance_agents": c_aa,
+                         "clearance_obstacles": c_ao, "action_clipped": clip, "t": t},
+                "reward_terms": {"progress": r_p, "reach": r_r, "collision": r_c, "late": r_l,
+                                 "proximity": r_x, "detour": r_d, "urgency": r_u}}
+            for a, k, c, inside, c_aa, c_ao, clip, r_p, r_r, r_c, r_l, r_x, r_d, r_u
+            in zip(agents, keys, *col)
+        }
 
     def _sense(self):
         task = self.task
@@ -283,6 +313,7 @@ class NavEnv(ParallelEnv):
             "collision": -wts["collision"] * per_agent["collided"],
             "late": -wts["late"] * self.dt * late,
             "proximity": -wts["proximity"] * self.dt * self._geom.discomfort,
+            "urgency": -wts["urgency"] * self.dt * (1.0 - task.social) * ~inside,
         }
         if wts["detour"]:
             travelled = np.linalg.norm(self.pos - self._prev_pos, axis=1)

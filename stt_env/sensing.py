@@ -100,7 +100,7 @@ class Geometry:
     discomfort: np.ndarray
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # once per token: a call would cost more than the copy
 def _token(out, i, base, p, v, p_other, v_other, scalar):
     """One token of row i: relative position and velocity, social index or radius, mask."""
     d = p.shape[0]

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-MAX_CELLS_PER_POINT = 4  # coarsen the grid if a sparse cloud would need more cells
+MAX_CELLS_PER_POINT = 16  # coarsen the grid if a sparse cloud would need more cells
 
 
 @njit(cache=True)
@@ -58,76 +58,79 @@ def build_grid(points, cell):
     return origin, cell, shape, start, order
 
 
+@njit(cache=True, inline="always")
+def _axis(a, i, axis, fallback):
+    """a[i, axis], or ``fallback`` for the axes a lower-dimensional array lacks."""
+    return a[i, axis] if axis < a.shape[1] else fallback
+
+
 @njit(cache=True)
-def _cell_of(p, origin, cell, shape, out):
-    for a in range(p.shape[0]):
-        c = int(np.floor((p[a] - origin[a]) / cell))
-        out[a] = c
+def _scan(queries, points, r2, origin, cell, shape, start, order, offsets, index, dist, fill):
+    """One pass over the 3^d cell blocks: counts the pairs (``fill=False``; fills
+    ``offsets``) or writes the sorted rows (``fill=True``).  Coordinates are
+    scalars padded to three axes, so the loops are the same for d = 1, 2, 3."""
+    nq = queries.shape[0]
+    d = queries.shape[1]
+    s0 = shape[0]
+    s1 = shape[1] if d > 1 else 1
+    s2 = shape[2] if d > 2 else 1
+    o0 = origin[0]
+    o1 = origin[1] if d > 1 else 0.0
+    o2 = origin[2] if d > 2 else 0.0
+    nnz = 0
+    for i in range(nq):
+        row_start = nnz
+        q0 = queries[i, 0]
+        q1 = _axis(queries, i, 1, 0.0)
+        q2 = _axis(queries, i, 2, 0.0)
+        c0 = int(np.floor((q0 - o0) / cell))
+        c1 = int(np.floor((q1 - o1) / cell))
+        c2 = int(np.floor((q2 - o2) / cell))
+        for a in range(max(c0 - 1, 0), min(c0 + 1, s0 - 1) + 1):
+            for b in range(max(c1 - 1, 0), min(c1 + 1, s1 - 1) + 1):
+                for e in range(max(c2 - 1, 0), min(c2 + 1, s2 - 1) + 1):
+                    k = (a * s1 + b) * s2 + e
+                    for s in range(start[k], start[k + 1]):
+                        j = order[s]
+                        dx = points[j, 0] - q0
+                        dy = _axis(points, j, 1, 0.0) - q1
+                        dz = _axis(points, j, 2, 0.0) - q2
+                        acc = dx * dx + dy * dy + dz * dz
+                        if acc <= r2:
+                            if fill:
+                                index[nnz] = j
+                                dist[nnz] = np.sqrt(acc)
+                            nnz += 1
+        if fill:
+            if nnz - row_start > 1:
+                sort_row(dist, index, row_start, nnz)
+        else:
+            offsets[i + 1] = nnz
 
 
 @njit(cache=True)
 def neighbours_within(queries, points, radius, cell):
     """All pairs (i, j) with ``||queries[i] - points[j]|| <= radius`` as CSR arrays
-    (offsets (nq + 1,), index (nnz,), dist (nnz,)), each row sorted by (distance, j)."""
+    (offsets (nq + 1,), index (nnz,), dist (nnz,)), each row sorted by (distance, j).
+    d <= 3.  Two passes (count, then fill): no array grows inside the loop."""
     nq, d = queries.shape
+    if d > 3:
+        raise ValueError("neighbours_within: at most 3 dimensions")
     origin, cell, shape, start, order = build_grid(points, max(cell, radius))
     offsets = np.zeros(nq + 1, dtype=np.int64)
-    cap = max(16, 8 * nq)
-    index = np.empty(cap, dtype=np.int64)
-    dist = np.empty(cap)
-    nnz = 0
-    here = np.empty(d, dtype=np.int64)
-    lo = np.empty(d, dtype=np.int64)
-    hi = np.empty(d, dtype=np.int64)
-    cur = np.empty(d, dtype=np.int64)
+    if points.shape[0] == 0:
+        return offsets, np.zeros(0, dtype=np.int64), np.zeros(0)
     r2 = radius * radius
-    for i in range(nq):
-        row_start = nnz
-        if points.shape[0] > 0:
-            _cell_of(queries[i], origin, cell, shape, here)
-            empty = False
-            for a in range(d):
-                lo[a] = max(here[a] - 1, 0)
-                hi[a] = min(here[a] + 1, shape[a] - 1)
-                if lo[a] > hi[a]:
-                    empty = True
-            if not empty:
-                for a in range(d):
-                    cur[a] = lo[a]
-                while True:
-                    k = 0
-                    for a in range(d):
-                        k = k * shape[a] + cur[a]
-                    for s in range(start[k], start[k + 1]):
-                        j = order[s]
-                        acc = 0.0
-                        for a in range(d):
-                            diff = points[j, a] - queries[i, a]
-                            acc += diff * diff
-                        if acc <= r2:
-                            if nnz == cap:
-                                cap *= 2
-                                index = _grow_int(index, cap)
-                                dist = _grow_float(dist, cap)
-                            index[nnz] = j
-                            dist[nnz] = np.sqrt(acc)
-                            nnz += 1
-                    # odometer over the 3^d block of cells
-                    a = d - 1
-                    while a >= 0:
-                        cur[a] += 1
-                        if cur[a] <= hi[a]:
-                            break
-                        cur[a] = lo[a]
-                        a -= 1
-                    if a < 0:
-                        break
-        sort_row(dist, index, row_start, nnz)
-        offsets[i + 1] = nnz
-    return offsets, index[:nnz].copy(), dist[:nnz].copy()
+    index = np.empty(0, dtype=np.int64)
+    dist = np.empty(0)
+    _scan(queries, points, r2, origin, cell, shape, start, order, offsets, index, dist, False)
+    index = np.empty(offsets[nq], dtype=np.int64)
+    dist = np.empty(offsets[nq])
+    _scan(queries, points, r2, origin, cell, shape, start, order, offsets, index, dist, True)
+    return offsets, index, dist
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # called once per row: a call would cost more than a short sort
 def sort_row(key, index, lo, hi):
     """Insertion sort of ``key[lo:hi]`` (ties by ``index``), moving ``index`` along:
     neighbour rows are short, and the order must not depend on the grid."""
@@ -140,17 +143,3 @@ def sort_row(key, index, lo, hi):
             w -= 1
         key[w + 1] = kv
         index[w + 1] = iv
-
-
-@njit(cache=True)
-def _grow_int(a, cap):
-    out = np.empty(cap, dtype=a.dtype)
-    out[: a.shape[0]] = a
-    return out
-
-
-@njit(cache=True)
-def _grow_float(a, cap):
-    out = np.empty(cap, dtype=a.dtype)
-    out[: a.shape[0]] = a
-    return out

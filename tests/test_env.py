@@ -207,7 +207,8 @@ def test_infos_carry_task_tras_and_reward_terms():
     for a in env.agents:
         assert set(infos[a]["tras"]) >= {"collided", "in_target", "clearance_agents", "clearance_obstacles"}
         terms = infos[a]["reward_terms"]
-        assert set(terms) == {"progress", "reach", "collision", "late", "proximity", "detour"}
+        assert set(terms) == {"progress", "reach", "collision", "late", "proximity", "detour",
+                              "urgency"}
         assert rewards[a] == pytest.approx(sum(terms.values()))
 
 
@@ -359,6 +360,49 @@ def test_detour_term_charges_path_beyond_progress():
         assert path > 0.0
         assert infos[a]["reward_terms"]["detour"] == pytest.approx(-2.0 * (path - gained), rel=1e-9)
         assert infos[a]["reward_terms"]["detour"] < -1.5 * path
+
+
+def test_step_infos_arrays_hold_what_full_infos_hold():
+    """step_infos="arrays": empty per-agent dicts, the same numbers as arrays;
+    and it passes PettingZoo's parallel API test."""
+    from pettingzoo.test import parallel_api_test
+    kw = dict(scenario="random_swap", n_agents=6, n_obstacles=1, reward_weights={"proximity": 2.0},
+              terminate_on_collision=True)
+    full, lean = nav2d_v0.parallel_env(**kw), nav2d_v0.parallel_env(step_infos="arrays", **kw)
+    full.reset(seed=3)
+    lean.reset(seed=3)
+    rng = np.random.default_rng(0)
+    steps = 0
+    while full.agents and steps < 200:
+        act = {a: rng.uniform(-3, 3, 2).astype(np.float32) for a in full.agents}
+        _, r_full, _, _, i_full = full.step(act)
+        _, r_lean, _, _, i_lean = lean.step(act)
+        assert r_full == r_lean and set(i_lean) == set(i_full)
+        arrays = lean.unwrapped.step_arrays
+        for a, info in i_full.items():
+            k = full.possible_agents.index(a)
+            assert i_lean[a] == {}
+            for key, value in info["tras"].items():
+                if key != "t":
+                    assert arrays[key][k] == value
+            for name, value in info["reward_terms"].items():
+                assert arrays[f"reward_{name}"][k] == value
+        steps += 1
+    assert steps > 10
+    parallel_api_test(nav2d_v0.parallel_env(step_infos="arrays", scenario="random_swap"),
+                      num_cycles=50)
+    with pytest.raises(ValueError, match="step_infos"):
+        nav2d_v0.parallel_env(step_infos="none")
+
+
+def test_urgency_term_scales_with_one_minus_social_index():
+    env = nav2d_v0.parallel_env(scenario="random_swap", n_agents=2, social=[0.9, 0.1],
+                                reward_weights={"urgency": 3.0})
+    env.reset(seed=0)
+    _, _, _, _, infos = env.step({a: np.zeros(2, np.float32) for a in env.agents})
+    alt, ego = (infos[a]["reward_terms"]["urgency"] for a in ("agent_0", "agent_1"))
+    dt = env.unwrapped.dt
+    assert alt == pytest.approx(-3.0 * dt * 0.1) and ego == pytest.approx(-3.0 * dt * 0.9)
 
 
 def test_contact_flag_ends_when_bodies_separate():
