@@ -97,6 +97,33 @@ def measure(mod, n: int, steps: int, warmup: int, seed: int = 0, **env_kw):
     return np.array(act_samples) * 1e6, (np.array(kernel_samples) * 1e6 if kernel_samples else None)
 
 
+def tight_loop(mod, n: int, steps: int = 100, reps: int = 2000, seed: int = 0, **env_kw) -> float:
+    """Median us of the compiled step called ``reps`` times in a row on one saved
+    state (the state of step ``steps``, restored before every call): caches and
+    branch predictors warm, as a micro-benchmark sees it -- for comparison with
+    the in-loop figure, never a substitute for it."""
+    from policies.stt import kernels
+    env = mod.parallel_env(scenario="random_swap", n_agents=n, **env_kw)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        policy = make_policy("stt", env)
+        obs, infos = env.reset(seed=seed)
+        policy.reset(obs, infos)
+    for _ in range(steps):
+        obs, *_ = env.step(policy.act(obs))
+    batch = np.concatenate(list(obs.values())).reshape(n, -1)
+    saved = policy._k_fws.copy()
+    actions = np.empty((n, env.unwrapped.dim), dtype=np.float32)
+    samples = []
+    for _ in range(reps):
+        policy._k_fws[:] = saved
+        t0 = time.perf_counter()
+        kernels.policy_step(batch, policy._k_fws, policy._k_iws, policy._k_idx, policy._k_flags,
+                            actions)
+        samples.append(time.perf_counter() - t0)
+    return float(np.median(samples)) * 1e6
+
+
 def _fmt(us):
     return f"{us.mean() / 1e3:.4f} ± {us.std() / 1e3:.4f}", float(np.median(us))
 
@@ -117,8 +144,8 @@ def main() -> None:
     dims = [int(x) for x in args.dims.split(",")]
 
     header = (f"{'dim':>3} {'n':>5} | {'act mean ± std (ms)':>22} {'act med (us)':>12} | "
-              f"{'kernel med (us)':>15} | {'paper (ms)':>10} {'paper/act':>9} {'paper/kernel':>12} | "
-              f"{'numpy before (us)':>17}")
+              f"{'kernel med (us)':>15} {'tight (us)':>10} | {'paper (ms)':>10} {'paper/act':>9} "
+              f"{'paper/kernel':>12} | {'numpy before (us)':>17}")
     print(header)
     print("-" * len(header))
     rows = []
@@ -129,16 +156,17 @@ def main() -> None:
             act_us, kernel_us = measure(mod, n, steps, args.warmup)
             mean_std, act_med = _fmt(act_us)
             kern_med = float(np.median(kernel_us)) if kernel_us is not None and len(kernel_us) else float("nan")
+            tight = tight_loop(mod, n, reps=2000 if n <= 100 else 200)
             paper = PAPER_MS[dim].get(n)
             before = NUMPY_BEFORE_US.get((dim, n))
             row = dict(dim=dim, n=n, mean_std=mean_std, act_med=act_med, kern_med=kern_med,
-                       paper=paper, before=before)
+                       tight=tight, paper=paper, before=before)
             rows.append(row)
             paper_s = f"{paper:10.2f}" if paper else f"{'-':>10}"
             r_act = f"{paper * 1e3 / act_med:9.1f}" if paper else f"{'-':>9}"
             r_ker = f"{paper * 1e3 / kern_med:12.1f}" if paper else f"{'-':>12}"
             before_s = f"{before:17.0f}" if before else f"{'-':>17}"
-            print(f"{dim:>3} {n:>5} | {mean_std:>22} {act_med:12.1f} | {kern_med:15.1f} | "
+            print(f"{dim:>3} {n:>5} | {mean_std:>22} {act_med:12.1f} | {kern_med:15.1f} {tight:10.1f} | "
                   f"{paper_s} {r_act} {r_ker} | {before_s}", flush=True)
 
     if args.no_write:
@@ -154,14 +182,17 @@ def main() -> None:
         "* **act**: the whole `policy.act(obs)` (PettingZoo dicts in and out);",
         "* **kernel**: the compiled step inside it (`policies.stt.kernels.policy_step`),",
         "  the quantity comparable with the paper's Table 2 (MATLAB, their machine).",
+        "* **tight**: the same compiled step called 2000 times in a row on one saved state",
+        "  (warm caches and branch predictors): what a micro-benchmark would report;",
+        "  the env step in between (*kernel*) costs the kernel about 1.5-2x that.",
         "* ratios are paper / ours (> 1: we are faster).",
         "",
         f"Command: `python benchmarks/stt_step.py{' --scale' if args.scale else ''}` "
         f"({args.steps} timed steps after {args.warmup} warm-up steps; medians, the machine is shared).",
         "",
-        "| dim | n | act mean ± std (ms) | act median (µs) | kernel median (µs) | paper (ms) "
-        "| paper / act | paper / kernel | numpy before (µs) |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| dim | n | act mean ± std (ms) | act median (µs) | kernel median (µs) | tight (µs) "
+        "| paper (ms) | paper / act | paper / kernel | numpy before (µs) |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         paper = r["paper"]
@@ -170,6 +201,7 @@ def main() -> None:
         before = f"{r['before']:.0f}" if r["before"] else "–"
         lines.append(
             f"| {r['dim']}D | {r['n']} | {r['mean_std']} | {r['act_med']:.1f} | {r['kern_med']:.1f} | "
+            f"{r['tight']:.1f} | "
             f"{paper if paper else '–'} | {r_act} | {r_ker} | {before} |")
     lines += [
         "",
