@@ -85,7 +85,7 @@ def evaluate_policy(name: str, env_fn, seeds: list[int], label: str | None = Non
             "t_c_mean": float(t_c.mean()),
             "min_clearance_agents": float(summ["min_clearance_agents"]),
             "n_contact_pairs": int(summ["n_contact_pairs"]),
-            "social": soc.tolist(), "path_excess": exc.tolist(),
+            "social": soc.tolist(), "path_excess": exc.tolist(), "reach_time": reach.tolist(),
         })
         act_ms.append(1e3 * res.act_seconds.mean())
     arr = [r for r in per_seed if r["reach_time_mean"] is not None]
@@ -101,14 +101,25 @@ def evaluate_policy(name: str, env_fn, seeds: list[int], label: str | None = Non
         "min_clearance_agents_median": float(np.median([r["min_clearance_agents"] for r in per_seed])),
         "act_ms_mean": float(np.mean(act_ms)),
         **giveway_stats(np.concatenate(soc_all), np.concatenate(exc_all)),
+        "giveway_time_corr": _time_corr(per_seed),
         "per_seed": per_seed,
     }
+
+
+def _time_corr(per_seed: list[dict]) -> float:
+    """Give-way in time: Pearson r of s against the arrival time (monitor's
+    reach_time) over the agents that arrived -- positive when altruists yield by
+    waiting rather than by a detour."""
+    soc = np.concatenate([p["social"] for p in per_seed])
+    reach = np.concatenate([p["reach_time"] for p in per_seed])
+    ok = np.isfinite(reach)
+    return float(np.corrcoef(soc[ok], reach[ok])[0, 1]) if ok.sum() > 2 else float("nan")
 
 
 def table(rows: list[dict]) -> str:
     head = ("| policy | success | collision-free | agents reached by t_c | mean arrival time (arrived agents) "
             "| mean t_c | median min agent clearance | give-way corr(s, path excess) | path excess s<0.5 / s≥0.5 "
-            "| act ms/step |\n|---|---|---|---|---|---|---|---|---|---|")
+            "| corr(s, arrival time) | act ms/step |\n|---|---|---|---|---|---|---|---|---|---|---|")
     lines = [head]
     for r in rows:
         rt = f"{r['reach_time_mean']:.2f} s" if r["reach_time_mean"] is not None else "–"
@@ -116,7 +127,7 @@ def table(rows: list[dict]) -> str:
                      f"{r['agents_reached_by_tc']:.2f} | {rt} ({r['agents_arrived']:.0%} arrived) | "
                      f"{r['t_c_mean']:.2f} s | {r['min_clearance_agents_median']:.3f} m | "
                      f"{r['giveway_corr']:+.2f} | {r['path_excess_s_lt_0.5']:.3f} / {r['path_excess_s_ge_0.5']:.3f} | "
-                     f"{r['act_ms_mean']:.2f} |")
+                     f"{r['giveway_time_corr']:+.2f} | {r['act_ms_mean']:.2f} |")
     return "\n".join(lines)
 
 

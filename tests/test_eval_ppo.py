@@ -1,0 +1,35 @@
+"""train/eval_ppo.py: the give-way statistics used in docs/ppo."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from train.eval_ppo import _time_corr, evaluate_policy, giveway_stats
+
+
+def test_time_corr_uses_arrived_agents_only():
+    per_seed = [{"social": [0.1, 0.5], "reach_time": [1.0, 2.0]},
+                {"social": [0.9, 0.3], "reach_time": [3.0, math.inf]}]
+    assert _time_corr(per_seed) == pytest.approx(1.0)
+    per_seed[1]["reach_time"] = [0.5, math.inf]
+    assert _time_corr(per_seed) < 0.0
+
+
+def test_giveway_stats_split_by_social_index():
+    out = giveway_stats(np.array([0.1, 0.2, 0.8, 0.9]), np.array([0.0, 0.1, 0.5, 0.6]))
+    assert out["giveway_corr"] > 0.9
+    assert out["path_excess_s_lt_0.5"] == pytest.approx(0.05)
+    assert out["path_excess_s_ge_0.5"] == pytest.approx(0.55)
+
+
+def test_evaluate_policy_reports_per_agent_records():
+    from stt_env import nav2d_v0
+
+    row = evaluate_policy("stt", lambda: nav2d_v0.parallel_env(scenario="random_swap", n_agents=3),
+                          [7])
+    seed = row["per_seed"][0]
+    assert len(seed["social"]) == len(seed["reach_time"]) == len(seed["path_excess"]) == 3
+    assert row["success_rate"] == 1.0 and row["agents_arrived"] == 1.0
+    assert -1.0 <= row["giveway_time_corr"] <= 1.0
