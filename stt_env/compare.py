@@ -226,6 +226,8 @@ def run_plan(plan: Plan, executor: str = "serial", workers: int = 2, address: st
                 done[_job_key(rec)] = rec
     out = [done.get(_job_key(job)) for job in jobs]
     todo = [i for i, rec in enumerate(out) if rec is None]
+    if cache is not None:
+        Path(cache).parent.mkdir(parents=True, exist_ok=True)
     sink = open(cache, "a") if cache is not None else None  # noqa: SIM115 - closed below
     try:
         with _progress_factory(progress)(total=len(todo)) as bar:

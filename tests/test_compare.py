@@ -57,7 +57,7 @@ def test_unknown_executor_is_rejected():
 
 def test_interrupted_sweep_resumes_from_its_cache(tmp_path):
     plan = Plan(methods=("nominal",), dims=(2,), ns=(3,), conditions=("nominal",), seeds=(1000, 1001, 1002))
-    cache = tmp_path / "episodes.jsonl"
+    cache = tmp_path / "new_dir" / "episodes.jsonl"      # the output folder need not exist
     full = run_plan(plan, progress=False, cache=cache)
     lines = cache.read_text().splitlines()
     assert len(lines) == 3
