@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+import machine
 from stt_env import nav2d_v0, nav3d_v0
 
 GOAL = 100_000  # agent-steps/s at n = 20 in 2D (issue: environment)
@@ -47,6 +48,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "docs" / "benchmarks" / "env.md"))
     args = ap.parse_args()
+    ref = machine.reference_seconds()
     rows = []
     for dim, mod in ((2, nav2d_v0), (3, nav3d_v0)):
         for n in (5, 10, 20, 100):
@@ -59,7 +61,8 @@ def main() -> None:
         "",
         "Random actions, `random_swap`, default settings (dt = 0.02 s, 1 physics sub-step).",
         f"Median of {args.repeats} runs of {args.steps} steps each, after a warm-up.",
-        f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}.",
+        f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}; "
+        f"reference (10^7 Python additions, best of 3) {ref:.2f} s.",
         "Regenerate with `python benchmarks/env_throughput.py`.",
         "",
         "| world | n | env steps/s | agent-steps/s |",

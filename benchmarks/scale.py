@@ -27,6 +27,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import env_throughput  # noqa: E402
+import machine  # noqa: E402
 import stt_step  # noqa: E402
 
 from stt_env import nav2d_v0, nav3d_v0  # noqa: E402
@@ -68,6 +69,8 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "docs" / "benchmarks" / "scale.md"))
     args = ap.parse_args()
+    ref_before = machine.reference_seconds()
+    print(f"machine reference (10^7 Python additions): {ref_before:.2f} s", flush=True)
     rows = []
     for dim, mod in ((2, nav2d_v0), (3, nav3d_v0)):
         for n in NS:
@@ -84,6 +87,7 @@ def main() -> None:
             print(f"{dim}D n={n:5d}: STT act {row['act']:8.1f} µs, kernel {row['kernel']:8.1f} µs; "
                   f"env {rate:10,.0f} agent-steps/s ({lean:10,.0f} with step_infos='arrays')" + (f"; MPE {peer:8,.0f} (x{rate / peer:.0f})" if peer else ""),
                   flush=True)
+    ref_after = machine.reference_seconds()
     out = Path(args.out)
     lines = ["# Speed and scale", "",
              f"One run of `python benchmarks/scale.py` (steps {args.steps}, repeats {args.repeats}), medians; "
@@ -91,7 +95,9 @@ def main() -> None:
              "n ≥ 100 uses the constant-density crowd layout. *env*: default per-agent info dicts; "
              "*env, arrays*: `step_infos=\"arrays\"` (same quantities as arrays, no per-agent dicts). "
              "*STT kernel*: the compiled step measured inside the env loop (the env stepped between "
-             "calls, as a user runs it).", "",
+             "calls, as a user runs it).",
+             f"Machine reference (10^7 Python additions, best of 3): {ref_before:.2f} s before the run, "
+             f"{ref_after:.2f} s after (this machine has measured 0.4-1.6 s on the same day).", "",
              "| dim | n | STT act (µs) | STT kernel (µs) | env agent-steps/s | env, arrays | "
              "MPE simple_spread agent-steps/s | ours / MPE |",
              "|---:|---:|---:|---:|---:|---:|---:|---:|"]

@@ -24,13 +24,13 @@ from __future__ import annotations
 
 import argparse
 import platform
-import statistics
 import time
 import warnings
 from pathlib import Path
 
 import numpy as np
 
+import machine
 from policies import make_policy
 from stt_env import nav2d_v0, nav3d_v0
 
@@ -48,80 +48,83 @@ NUMPY_BEFORE_US: dict[tuple[int, int], float] = {
 }
 
 
-def _kernel_timer():
-    """Wrap kernels.policy_step (looked up by the policy at call time) with a timer."""
-    try:
+class InLoop:
+    """The real policy on real observations of ``random_swap``, the env stepped
+    between calls; ``run(k)`` times k more steps (``policy.act`` and, inside it,
+    the compiled ``kernels.policy_step``) and keeps the samples (us)."""
+
+    def __init__(self, mod, n: int, seed: int = 0, **env_kw):
+        self.env = mod.parallel_env(scenario="random_swap", n_agents=n, **env_kw)
+        self.seed = seed
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            self.policy = make_policy("stt", self.env)
+            self.obs, infos = self.env.reset(seed=seed)
+            self.policy.reset(self.obs, infos)
+        self.act_us: list[float] = []
+        self.kernel_us: list[float] = []
+
+    def run(self, steps: int, record: bool = True) -> None:
         from policies.stt import kernels
-    except ImportError:
-        return None, None
-    original = kernels.policy_step
-    samples: list[float] = []
+        original = kernels.policy_step
+        kernel: list[float] = []
 
-    def timed(*args):
-        t0 = time.perf_counter()
-        out = original(*args)
-        samples.append(time.perf_counter() - t0)
-        return out
+        def timed(*args):  # looked up by the policy at call time
+            t0 = time.perf_counter()
+            out = original(*args)
+            kernel.append(time.perf_counter() - t0)
+            return out
 
-    kernels.policy_step = timed
-    return samples, lambda: setattr(kernels, "policy_step", original)
+        kernels.policy_step = timed
+        act: list[float] = []
+        env, policy = self.env, self.policy
+        try:
+            for _ in range(steps):
+                if not env.agents:
+                    self.obs, infos = env.reset(seed=self.seed)
+                    policy.reset(self.obs, infos)
+                t0 = time.perf_counter()
+                actions = policy.act(self.obs)
+                act.append(time.perf_counter() - t0)
+                self.obs, _, _, _, _ = env.step(actions)
+        finally:
+            kernels.policy_step = original
+        if record:
+            self.act_us += [1e6 * x for x in act]
+            self.kernel_us += [1e6 * x for x in kernel]
 
 
 def measure(mod, n: int, steps: int, warmup: int, seed: int = 0, **env_kw):
-    env = mod.parallel_env(scenario="random_swap", n_agents=n, **env_kw)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        policy = make_policy("stt", env)
-        obs, infos = env.reset(seed=seed)
-        policy.reset(obs, infos)
-    kernel_samples, restore = _kernel_timer()
-    act_samples: list[float] = []
-    try:
-        done = 0
-        while done < steps + warmup:
-            if not env.agents:
-                obs, infos = env.reset(seed=seed)
-                policy.reset(obs, infos)
+    """(act us, kernel us) arrays of ``steps`` timed steps after ``warmup`` untimed ones."""
+    loop = InLoop(mod, n, seed, **env_kw)
+    loop.run(warmup, record=False)
+    loop.run(steps)
+    return np.array(loop.act_us), np.array(loop.kernel_us)
+
+
+class TightLoop:
+    """The compiled step called again and again on one saved state (the state of
+    step ``steps``, restored before every call): caches and branch predictors
+    warm, as a micro-benchmark sees it -- for comparison with the in-loop figure,
+    never a substitute for it."""
+
+    def __init__(self, mod, n: int, steps: int = 100, seed: int = 0, **env_kw):
+        loop = InLoop(mod, n, seed, **env_kw)
+        loop.run(steps, record=False)
+        self.policy = loop.policy
+        self.batch = np.concatenate(list(loop.obs.values())).reshape(n, -1)
+        self.saved = self.policy._k_fws.copy()
+        self.actions = np.empty((n, loop.env.unwrapped.dim), dtype=np.float32)
+        self.us: list[float] = []
+
+    def run(self, reps: int) -> None:
+        from policies.stt import kernels
+        p = self.policy
+        for _ in range(reps):
+            p._k_fws[:] = self.saved
             t0 = time.perf_counter()
-            actions = policy.act(obs)
-            elapsed = time.perf_counter() - t0
-            if done >= warmup:
-                act_samples.append(elapsed)
-            elif kernel_samples is not None:
-                kernel_samples.clear()
-            obs, _, _, _, _ = env.step(actions)
-            done += 1
-    finally:
-        if restore is not None:
-            restore()
-    return np.array(act_samples) * 1e6, (np.array(kernel_samples) * 1e6 if kernel_samples else None)
-
-
-def tight_loop(mod, n: int, steps: int = 100, reps: int = 2000, seed: int = 0, **env_kw) -> float:
-    """Median us of the compiled step called ``reps`` times in a row on one saved
-    state (the state of step ``steps``, restored before every call): caches and
-    branch predictors warm, as a micro-benchmark sees it -- for comparison with
-    the in-loop figure, never a substitute for it."""
-    from policies.stt import kernels
-    env = mod.parallel_env(scenario="random_swap", n_agents=n, **env_kw)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        policy = make_policy("stt", env)
-        obs, infos = env.reset(seed=seed)
-        policy.reset(obs, infos)
-    for _ in range(steps):
-        obs, *_ = env.step(policy.act(obs))
-    batch = np.concatenate(list(obs.values())).reshape(n, -1)
-    saved = policy._k_fws.copy()
-    actions = np.empty((n, env.unwrapped.dim), dtype=np.float32)
-    samples = []
-    for _ in range(reps):
-        policy._k_fws[:] = saved
-        t0 = time.perf_counter()
-        kernels.policy_step(batch, policy._k_fws, policy._k_iws, policy._k_idx, policy._k_flags,
-                            actions)
-        samples.append(time.perf_counter() - t0)
-    return float(np.median(samples)) * 1e6
+            kernels.policy_step(self.batch, p._k_fws, p._k_iws, p._k_idx, p._k_flags, self.actions)
+            self.us.append(1e6 * (time.perf_counter() - t0))
 
 
 def _fmt(us):
@@ -132,6 +135,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--steps", type=int, default=300, help="timed steps per (dim, n)")
     ap.add_argument("--warmup", type=int, default=20)
+    ap.add_argument("--rounds", type=int, default=5, help="interleaved rounds over the configurations")
     ap.add_argument("--scale", action="store_true", help="also n = 100 and 1000")
     ap.add_argument("--dims", default="2,3")
     ap.add_argument("--ns", default=None, help="comma list overriding the n values")
@@ -146,29 +150,43 @@ def main() -> None:
     header = (f"{'dim':>3} {'n':>5} | {'act mean ± std (ms)':>22} {'act med (us)':>12} | "
               f"{'kernel med (us)':>15} {'tight (us)':>10} | {'paper (ms)':>10} {'paper/act':>9} "
               f"{'paper/kernel':>12} | {'numpy before (us)':>17}")
+    ref_before = machine.reference_seconds()
+    print(f"machine reference (10^7 Python additions): {ref_before:.2f} s")
     print(header)
     print("-" * len(header))
-    rows = []
-    for dim in dims:
+    # Rounds over all (dim, n): every configuration is measured in each round, so a
+    # slow spell of the (shared) machine hits all of them alike.
+    configs = [(dim, n) for dim in dims for n in ns]
+    loops, tights = {}, {}
+    for dim, n in configs:
         mod = nav2d_v0 if dim == 2 else nav3d_v0
-        for n in ns:
+        loops[dim, n] = InLoop(mod, n)
+        loops[dim, n].run(args.warmup, record=False)
+        tights[dim, n] = TightLoop(mod, n)
+    for _ in range(args.rounds):
+        for dim, n in configs:
             steps = args.steps if n <= 100 else max(50, args.steps // 3)
-            act_us, kernel_us = measure(mod, n, steps, args.warmup)
-            mean_std, act_med = _fmt(act_us)
-            kern_med = float(np.median(kernel_us)) if kernel_us is not None and len(kernel_us) else float("nan")
-            tight = tight_loop(mod, n, reps=2000 if n <= 100 else 200)
-            paper = PAPER_MS[dim].get(n)
-            before = NUMPY_BEFORE_US.get((dim, n))
-            row = dict(dim=dim, n=n, mean_std=mean_std, act_med=act_med, kern_med=kern_med,
-                       tight=tight, paper=paper, before=before)
-            rows.append(row)
-            paper_s = f"{paper:10.2f}" if paper else f"{'-':>10}"
-            r_act = f"{paper * 1e3 / act_med:9.1f}" if paper else f"{'-':>9}"
-            r_ker = f"{paper * 1e3 / kern_med:12.1f}" if paper else f"{'-':>12}"
-            before_s = f"{before:17.0f}" if before else f"{'-':>17}"
-            print(f"{dim:>3} {n:>5} | {mean_std:>22} {act_med:12.1f} | {kern_med:15.1f} {tight:10.1f} | "
-                  f"{paper_s} {r_act} {r_ker} | {before_s}", flush=True)
+            loops[dim, n].run(max(1, steps // args.rounds))
+            tights[dim, n].run(max(1, (2000 if n <= 100 else 200) // args.rounds))
+    rows = []
+    for dim, n in configs:
+        act_us, kernel_us = np.array(loops[dim, n].act_us), np.array(loops[dim, n].kernel_us)
+        mean_std, act_med = _fmt(act_us)
+        kern_med = float(np.median(kernel_us)) if len(kernel_us) else float("nan")
+        tight = float(np.median(tights[dim, n].us))
+        paper = PAPER_MS[dim].get(n)
+        before = NUMPY_BEFORE_US.get((dim, n))
+        row = dict(dim=dim, n=n, mean_std=mean_std, act_med=act_med, kern_med=kern_med,
+                   tight=tight, paper=paper, before=before)
+        rows.append(row)
+        paper_s = f"{paper:10.2f}" if paper else f"{'-':>10}"
+        r_act = f"{paper * 1e3 / act_med:9.1f}" if paper else f"{'-':>9}"
+        r_ker = f"{paper * 1e3 / kern_med:12.1f}" if paper else f"{'-':>12}"
+        before_s = f"{before:17.0f}" if before else f"{'-':>17}"
+        print(f"{dim:>3} {n:>5} | {mean_std:>22} {act_med:12.1f} | {kern_med:15.1f} {tight:10.1f} | "
+              f"{paper_s} {r_act} {r_ker} | {before_s}", flush=True)
 
+    ref_after = machine.reference_seconds()
     if args.no_write:
         return
     lines = [
@@ -184,11 +202,13 @@ def main() -> None:
         "  the quantity comparable with the paper's Table 2 (MATLAB, their machine).",
         "* **tight**: the same compiled step called 2000 times in a row on one saved state",
         "  (warm caches and branch predictors): what a micro-benchmark would report;",
-        "  the env step in between (*kernel*) costs the kernel about 1.5-2x that.",
+        "  with the env stepped in between (*kernel*) the same step takes up to ~2x",
+        "  longer at small n (cold caches, untrained branch predictors), ~1.1x at n = 1000.",
         "* ratios are paper / ours (> 1: we are faster).",
         "",
         f"Command: `python benchmarks/stt_step.py{' --scale' if args.scale else ''}` "
-        f"({args.steps} timed steps after {args.warmup} warm-up steps; medians, the machine is shared).",
+        f"({args.steps} timed steps after {args.warmup} warm-up steps, in {args.rounds} rounds over all "
+        f"configurations so that a slow spell of the shared machine hits them alike; medians).",
         "",
         "| dim | n | act mean ± std (ms) | act median (µs) | kernel median (µs) | tight (µs) "
         "| paper (ms) | paper / act | paper / kernel | numpy before (µs) |",
@@ -212,7 +232,8 @@ def main() -> None:
         "observation vectors, building the dict of n actions): about 0.3 µs per agent here.",
         "",
         f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
-        f"numpy {np.__version__}" + _numba_version() + ".",
+        f"numpy {np.__version__}" + _numba_version() + f"; reference (10^7 Python additions, best of 3) "
+        f"{ref_before:.2f} s before the run, {ref_after:.2f} s after.",
         "",
     ]
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
