@@ -228,8 +228,9 @@ def main() -> None:
         f"Goals (issue 6): kernel ≤ {GOALS_US[20]:.0f} µs at n = 20 (2D and 3D), ≤ "
         f"{GOALS_US[1000] / 1e3:.1f} ms at n = 1000 in 2D. \"numpy before\" is the pure-numpy",
         "`STTPolicy.act` that preceded the kernels (same script, same machine, quoted).",
-        "The gap between *act* and *kernel* is the PettingZoo dict interface (stacking n",
-        "observation vectors, building the dict of n actions): about 0.3 µs per agent here.",
+        "The gap between *act* and *kernel* is Python around the compiled step: the",
+        "PettingZoo dicts (stacking n observation vectors, building the dict of n actions,",
+        "about 0.4 µs per agent) and a fixed ~20 µs (diagnostics, bookkeeping).",
         "",
         f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
         f"numpy {np.__version__}" + _numba_version() + f"; reference (10^7 Python additions, best of 3) "
