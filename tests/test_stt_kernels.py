@@ -212,3 +212,39 @@ def test_policy_step_matches_oracles(dim):
         np.testing.assert_allclose(pol.system.centres, new, atol=TOL, rtol=0)
         assert np.array_equal(pol.diagnostics.left_tube, ctrl["left_tube"])
         obs, *_ = env.step(actions)
+
+
+def test_episode_diagnostics_accumulate_the_per_step_values():
+    """The compiled step's episode counters and extremes equal the per-step values
+    folded in Python, and reset() starts them afresh."""
+    from policies import make_policy
+    from stt_env import nav2d_v0
+    env = nav2d_v0.parallel_env(scenario="random_swap", n_agents=8, n_obstacles=1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        pol = make_policy("stt", env)
+        obs, infos = env.reset(seed=4)
+        pol.reset(obs, infos)
+    assert pol.diagnostics.step == 0 and pol.diagnostics.left_tube is None
+    folded = dict(sat=0, left=0, viol=0, capped=0, ratio=0.0, gap=np.inf, obs=np.inf, rad=np.inf)
+    for _ in range(120):
+        obs, *_ = env.step(pol.act(obs))
+        d = pol.diagnostics
+        folded["sat"] += bool(pol._k_scalars[K.S_ANY_SAT])
+        folded["left"] += bool(pol._k_scalars[K.S_ANY_LEFT])
+        folded["viol"] += int(pol._k_scalars[K.S_VIOL])
+        folded["capped"] += bool(pol._k_scalars[K.S_ANY_CAPPED])
+        folded["ratio"] = max(folded["ratio"], d.max_error_ratio)
+        folded["gap"] = min(folded["gap"], d.min_tube_gap)
+        folded["obs"] = min(folded["obs"], d.min_obstacle_gap)
+        folded["rad"] = min(folded["rad"], d.min_radius)
+    d = pol.diagnostics
+    assert d.step == 120
+    assert (d.saturated_steps, d.left_tube_steps, d.barrier_violations, d.capped_steps) == (
+        folded["sat"], folded["left"], folded["viol"], folded["capped"])
+    assert (d.worst_error_ratio, d.worst_tube_gap, d.worst_obstacle_gap, d.worst_radius) == (
+        folded["ratio"], folded["gap"], folded["obs"], folded["rad"])
+    assert np.isfinite(d.worst_obstacle_gap) and d.worst_radius > 0
+    obs, infos = env.reset(seed=5)
+    pol.reset(obs, infos)
+    assert pol.diagnostics.step == 0 and pol.diagnostics.capped_steps == 0

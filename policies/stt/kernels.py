@@ -53,7 +53,11 @@ NC = 5
 # out_scalars of policy_step
 S_VIOL, S_MIN_TUBE_GAP, S_MIN_OBS_GAP, S_MIN_RADIUS, S_MAX_RATIO, S_ANY_SAT, S_ANY_LEFT, \
     S_ANY_CAPPED, S_REBUILDS = range(9)
-NS = 9
+# ... and the episode's counters and extremes, kept up to date in place (so the
+# policy does no per-step Python bookkeeping); reset with reset_episode_scalars
+S_STEPS, S_SAT_STEPS, S_LEFT_STEPS, S_VIOL_TOTAL, S_CAPPED_STEPS, S_WORST_RATIO, \
+    S_WORST_TUBE_GAP, S_WORST_OBS_GAP, S_WORST_RADIUS = range(9, 18)
+NS = 18
 # out_flags columns of the controller
 F_LEFT_TUBE, F_LEFT_FUNNEL, F_SATURATED, F_OVERSHOOT = range(4)
 
@@ -91,6 +95,13 @@ def pack_tube_params(params) -> np.ndarray:
     with np.errstate(divide="ignore"):
         out[:, P_LOGS] = np.log(params.social)
     return out
+
+
+def reset_episode_scalars(scalars: np.ndarray) -> None:
+    """Zero counters, +inf minima (the episode state policy_step accumulates)."""
+    scalars[:] = 0.0
+    scalars[[S_MIN_TUBE_GAP, S_MIN_OBS_GAP, S_MIN_RADIUS, S_WORST_TUBE_GAP, S_WORST_OBS_GAP,
+             S_WORST_RADIUS]] = INF
 
 
 def pad3(a) -> np.ndarray:
@@ -1180,6 +1191,15 @@ def policy_step(batch, fws, iws, idx, flags, actions):
     scalars[S_ANY_LEFT] = 1.0 if any_left else 0.0
     scalars[S_ANY_CAPPED] = 1.0 if any_capped else 0.0
     scalars[S_REBUILDS] = rebuilds + more
+    scalars[S_STEPS] += 1.0
+    scalars[S_SAT_STEPS] += scalars[S_ANY_SAT]
+    scalars[S_LEFT_STEPS] += scalars[S_ANY_LEFT]
+    scalars[S_VIOL_TOTAL] += viol
+    scalars[S_CAPPED_STEPS] += scalars[S_ANY_CAPPED]
+    scalars[S_WORST_RATIO] = max(scalars[S_WORST_RATIO], max_ratio)
+    scalars[S_WORST_TUBE_GAP] = min(scalars[S_WORST_TUBE_GAP], min_tube_gap)
+    scalars[S_WORST_OBS_GAP] = min(scalars[S_WORST_OBS_GAP], min_obs_gap)
+    scalars[S_WORST_RADIUS] = min(scalars[S_WORST_RADIUS], min_radius)
     return needed
 
 

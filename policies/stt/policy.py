@@ -145,7 +145,8 @@ class STTPolicy:
         self.config: STTConfig | None = None
         self.params: TubeParams | None = None
         self.system: TubeSystem | None = None
-        self.diagnostics = STTDiagnostics()
+        self._k_scalars = None
+        self._k_here = None
         self._control_buffers = None
         self._centres_now = None
         self._radii_now = None
@@ -247,7 +248,6 @@ class STTPolicy:
         self.funnel_p = np.maximum(p, 1.01 * q)
         self.funnel_q = q
         self.velocity_cap = cfg.velocity_caps(tasks)
-        self.diagnostics = STTDiagnostics()
         first = next(iter(obs.values()))
         self._prepare_kernel_state(starts, radii, int(np.asarray(first).shape[-1]))
         return self
@@ -316,6 +316,8 @@ class STTPolicy:
         self._k_osc[kernels.OS_RADII] = radii
         self._k_flags = np.zeros((n, 5), dtype=np.bool_)
         self._k_scalars = region(kernels.W_SCAL, kernels.NS)
+        kernels.reset_episode_scalars(self._k_scalars)
+        self._k_here = None
         self._k_built = False
         self._control_buffers = None
         self._centres_now = self._k_ov[kernels.O_CENTRES]
@@ -365,7 +367,7 @@ class STTPolicy:
         system.centres = self._k_centres[:, :params.dim].copy()
         system.steps += 1
         system.t = system.t0 + system.steps * self.dt
-        self._record(present, rows)
+        self._k_here = None if present is self._all_present else rows >= 0
         ov, osc, flags = self._k_ov, self._k_osc, self._k_flags
         self._control_buffers = (ov[kernels.O_ACTION], ov[kernels.O_R2],
                                  osc[kernels.OS_RATIO], osc[kernels.OS_BODY], flags)
@@ -373,26 +375,32 @@ class STTPolicy:
             return dict(zip(self.agents, actions))
         return {self.agents[k]: actions[k] for k in present}
 
-    def _record(self, present, rows):
-        d = self.diagnostics
-        scalars, flags = self._k_scalars, self._k_flags
-        d.step += 1
-        d.max_error_ratio = float(scalars[kernels.S_MAX_RATIO])
-        d.min_tube_gap = float(scalars[kernels.S_MIN_TUBE_GAP])
-        d.min_obstacle_gap = float(scalars[kernels.S_MIN_OBS_GAP])
-        d.min_radius = float(scalars[kernels.S_MIN_RADIUS])
-        d.saturated_steps += int(scalars[kernels.S_ANY_SAT] > 0)
-        d.left_tube_steps += int(scalars[kernels.S_ANY_LEFT] > 0)
-        d.barrier_violations += int(scalars[kernels.S_VIOL])
-        d.capped_steps += int(scalars[kernels.S_ANY_CAPPED] > 0)
-        d.worst_error_ratio = max(d.worst_error_ratio, d.max_error_ratio)
-        d.worst_tube_gap = min(d.worst_tube_gap, d.min_tube_gap)
-        d.worst_obstacle_gap = min(d.worst_obstacle_gap, d.min_obstacle_gap)
-        d.worst_radius = min(d.worst_radius, d.min_radius)
-        if present is self._all_present:
-            d.left_tube = flags[:, kernels.F_LEFT_TUBE].copy()
-            d.saturated = flags[:, kernels.F_SATURATED].copy()
-        else:
-            here = rows >= 0
-            d.left_tube = flags[:, kernels.F_LEFT_TUBE] & here
-            d.saturated = flags[:, kernels.F_SATURATED] & here
+    @property
+    def diagnostics(self) -> STTDiagnostics:
+        """This step's values and the episode's counters and extremes, read from the
+        compiled step's accumulators (nothing is recorded in Python per step)."""
+        scalars = self._k_scalars
+        if scalars is None:
+            return STTDiagnostics()
+        flags, here = self._k_flags, self._k_here
+        left = flags[:, kernels.F_LEFT_TUBE].copy()
+        saturated = flags[:, kernels.F_SATURATED].copy()
+        if here is not None:
+            left &= here
+            saturated &= here
+        steps = int(scalars[kernels.S_STEPS])
+        return STTDiagnostics(
+            step=steps,
+            max_error_ratio=float(scalars[kernels.S_MAX_RATIO]) if steps else 0.0,
+            min_tube_gap=float(scalars[kernels.S_MIN_TUBE_GAP]),
+            min_obstacle_gap=float(scalars[kernels.S_MIN_OBS_GAP]),
+            min_radius=float(scalars[kernels.S_MIN_RADIUS]),
+            saturated_steps=int(scalars[kernels.S_SAT_STEPS]),
+            left_tube_steps=int(scalars[kernels.S_LEFT_STEPS]),
+            barrier_violations=int(scalars[kernels.S_VIOL_TOTAL]),
+            capped_steps=int(scalars[kernels.S_CAPPED_STEPS]),
+            worst_error_ratio=float(scalars[kernels.S_WORST_RATIO]),
+            worst_tube_gap=float(scalars[kernels.S_WORST_TUBE_GAP]),
+            worst_obstacle_gap=float(scalars[kernels.S_WORST_OBS_GAP]),
+            worst_radius=float(scalars[kernels.S_WORST_RADIUS]),
+            left_tube=left if steps else None, saturated=saturated if steps else None)
