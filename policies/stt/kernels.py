@@ -701,12 +701,18 @@ def min_pair_gap(c, dim, a, use_grid):
 # ==========================================================================
 # whole-system kernels
 # ==========================================================================
+@njit(**_JIT_INLINE)
+def sif_weights(social, log_social, t_c, b, t, lw, ld, w):
+    """Per agent (eq. SIF): ld = ln decay(t), lw = ln s + ld, w = s decay(t)."""
+    for k in range(social.shape[0]):
+        ld[k] = log_decay(t_c[k], t, b[k])
+        lw[k] = log_social[k] + ld[k]
+        w[k] = sif_weight(social[k], ld[k])
+
+
 @njit(**_JIT)
 def _log_weights(P, t, lw, ld, w):
-    for k in range(P.shape[0]):
-        ld[k] = log_decay(P[k, P_TC], t, P[k, P_B])
-        lw[k] = P[k, P_LOGS] + ld[k]
-        w[k] = sif_weight(P[k, P_S], ld[k])
+    sif_weights(P[:, P_S], P[:, P_LOGS], P[:, P_TC], P[:, P_B], t, lw, ld, w)
 
 
 @njit(**_JIT)
@@ -1212,10 +1218,7 @@ def shares_kernel(social, t_c, t, b, literal):
     lw = np.empty(n)
     ld = np.empty(n)
     w = np.empty(n)
-    for k in range(n):
-        ld[k] = log_decay(t_c[k], t, b[k])
-        lw[k] = math.log(social[k]) + ld[k]
-        w[k] = sif_weight(social[k], ld[k])
+    sif_weights(social, np.log(social), t_c, b, t, lw, ld, w)
     phi = np.zeros((n, n))
     for k in range(n):
         for l in range(n):
@@ -1228,10 +1231,9 @@ def shares_kernel(social, t_c, t, b, literal):
 @njit(**_JIT)
 def log_weights_kernel(social, t_c, t, b):
     n = social.shape[0]
-    out = np.empty(n)
-    for k in range(n):
-        out[k] = math.log(social[k]) + log_decay(t_c[k], t, b[k])
-    return out
+    lw, ld, w = np.empty(n), np.empty(n), np.empty(n)
+    sif_weights(social, np.log(social), t_c, b, t, lw, ld, w)
+    return lw
 
 
 @njit(**_JIT)
