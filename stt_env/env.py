@@ -315,11 +315,8 @@ class NavEnv(ParallelEnv):
             "proximity": -wts["proximity"] * self.dt * self._geom.discomfort,
             "urgency": -wts["urgency"] * self.dt * (1.0 - task.social) * ~inside,
         }
-        if wts["detour"]:
-            travelled = np.linalg.norm(self.pos - self._prev_pos, axis=1)
-            terms["detour"] = -wts["detour"] * np.maximum(travelled - (self._dist - dist), 0.0)
-        else:  # skipped on the default path: no cost for a zero weight
-            terms["detour"] = np.zeros_like(dist)
+        travelled = np.linalg.norm(self.pos - self._prev_pos, axis=1)
+        terms["detour"] = -wts["detour"] * np.maximum(travelled - (self._dist - dist), 0.0)
         self._dist, self._prev_pos = dist, self.pos
         return sum(terms.values()), terms
 
