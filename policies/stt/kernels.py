@@ -770,8 +770,8 @@ def advance_tubes(c, t, dt, substeps, P, target, dim, literal, hold, theta,
     ``hold``), capped to max_avoid_speed, then the exact goal flow; the
     displacement is scaled so no barrier gap closes by more than theta (agents:
     theta/2 each) and to |Delta| <= max_step.  After t_c a tube that nothing
-    pushes is moved back onto its target (decision 11 of docs/decisions.md).  Sub-steps starting with a crossed
-    margin are counted.  ``capped`` (n,) is OR-ed.  ``scratch``: >= scratch_size(n,
+    pushes is moved back onto its target (eq. goal, Thm 1 (i); decision 11 of
+    docs/decisions.md).  Sub-steps starting with a crossed margin are counted.  ``capped`` (n,) is OR-ed.  ``scratch``: >= scratch_size(n,
     slots) floats.
 
     Returns (violations, min obstacle gap, min agent gap, ptr, idx, ref, rebuilds);
@@ -885,7 +885,7 @@ def advance_tubes(c, t, dt, substeps, P, target, dim, literal, hold, theta,
             pz = ckz + h * (fz * sc)
             if factor == 1.0:                    # after t_c (or h = 0): no goal flow
                 if fx == 0.0 and fy == 0.0 and fz == 0.0 and not t_i < P[k, P_TC]:
-                    # nothing pushes an arrived tube: back onto eta (decision 11),
+                    # nothing pushes an arrived tube: back onto eta (eq. goal, Thm 1 (i); decision 11),
                     # closing a lag the limiter left at t_c or a push since
                     dx = target[k, 0] - ckx
                     dy = target[k, 1] - cky

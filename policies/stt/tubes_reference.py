@@ -201,7 +201,7 @@ def step_reference(centres, t, dt, params: TubeParams, obstacles: Obstacles, sub
             if _norm(push) > params.max_avoid_speed[k]:      # TubeParams.max_avoid_speed
                 push = push * (params.max_avoid_speed[k] / _norm(push))
             if t_i >= params.t_c[k] and not np.any(push):
-                # after t_c, nothing pushing: back onto eta (docs/decisions.md #11)
+                # after t_c, nothing pushing: back onto eta (eq. goal, Thm 1 (i); docs/decisions.md #11)
                 delta = params.target[k] - c_k
             else:
                 # repulsion first, then the exact goal flow (lands on eta at t_c)
