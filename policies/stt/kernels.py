@@ -885,8 +885,8 @@ def advance_tubes(c, t, dt, substeps, P, target, dim, literal, hold, theta,
             pz = ckz + h * (fz * sc)
             if factor == 1.0:                    # after t_c (or h = 0): no goal flow
                 if fx == 0.0 and fy == 0.0 and fz == 0.0 and not t_i < P[k, P_TC]:
-                    # nothing pushes an arrived tube: back onto eta (eq. goal, Thm 1 (i); decision 11),
-                    # closing a lag the limiter left at t_c or a push since
+                    # nothing pushes an arrived tube: back onto eta (eq. goal, Thm 1 (i);
+                    # decision 11), closing a lag the limiter left at t_c or a push since
                     dx = target[k, 0] - ckx
                     dy = target[k, 1] - cky
                     dz = target[k, 2] - ckz
