@@ -103,28 +103,62 @@ def measure(mod, n: int, steps: int, warmup: int, seed: int = 0, **env_kw):
 
 
 class TightLoop:
-    """The compiled step called again and again on one saved state (the state of
-    step ``steps``, restored before every call): caches and branch predictors
-    warm, as a micro-benchmark sees it -- for comparison with the in-loop figure,
-    never a substitute for it."""
+    """The compiled step replayed, warm, on the states the in-loop run passes
+    through: the same seeded episode is run for ``warmup + steps`` steps and every
+    ``stride``-th step's inputs (observations, workspaces, neighbour list) are
+    saved; ``run(reps)`` restores each saved state and calls the step ``reps``
+    times in a row (caches and branch predictors warm, as a micro-benchmark sees
+    it). Same work as the in-loop figure, so the two differ only by the cost of
+    running cold -- for comparison with it, never a substitute for it."""
 
-    def __init__(self, mod, n: int, steps: int = 100, seed: int = 0, **env_kw):
+    def __init__(self, mod, n: int, warmup: int = 20, steps: int = 300, stride: int = 10,
+                 seed: int = 0, **env_kw):
+        from policies.stt import kernels
         loop = InLoop(mod, n, seed, **env_kw)
-        loop.run(steps, record=False)
-        self.policy = loop.policy
-        self.batch = np.concatenate(list(loop.obs.values())).reshape(n, -1)
-        self.saved = self.policy._k_fws.copy()
-        self.actions = np.empty((n, loop.env.unwrapped.dim), dtype=np.float32)
-        self.us: list[float] = []
+        loop.run(warmup, record=False)
+        original = kernels.policy_step
+        self.states: list[tuple] = []
+        calls = [0]
+
+        def capture(batch, fws, iws, idx, flags, actions):
+            if calls[0] % stride == 0:
+                self.states.append(tuple(a.copy() for a in (batch, fws, iws, idx, flags, actions)))
+            calls[0] += 1
+            return original(batch, fws, iws, idx, flags, actions)
+
+        kernels.policy_step = capture
+        try:
+            loop.run(steps, record=False)
+        finally:
+            kernels.policy_step = original
+        self.work = [tuple(a.copy() for a in st) for st in self.states]
+        self.us: list[list[float]] = [[] for _ in self.states]
 
     def run(self, reps: int) -> None:
         from policies.stt import kernels
-        p = self.policy
-        for _ in range(reps):
-            p._k_fws[:] = self.saved
-            t0 = time.perf_counter()
-            kernels.policy_step(self.batch, p._k_fws, p._k_iws, p._k_idx, p._k_flags, self.actions)
-            self.us.append(1e6 * (time.perf_counter() - t0))
+        step = kernels.policy_step
+        for saved, work, out in zip(self.states, self.work, self.us):
+            batch, fws, iws, idx, flags, actions = work
+            for _ in range(reps):
+                fws[:] = saved[1]
+                iws[:] = saved[2]
+                idx[:] = saved[3]
+                t0 = time.perf_counter()
+                step(batch, fws, iws, idx, flags, actions)
+                out.append(1e6 * (time.perf_counter() - t0))
+
+    def per_state(self) -> np.ndarray:
+        """Each saved state's median time (us), in episode order."""
+        return np.array([np.median(u) for u in self.us if u])
+
+    def median(self) -> float:
+        """Median over the saved states of each state's median time (us)."""
+        return float(np.median(self.per_state()))
+
+
+def _steps(steps: int, n: int) -> int:
+    """Timed steps of configuration n (fewer at n = 1000, where a step is slow)."""
+    return steps if n <= 100 else max(50, steps // 3)
 
 
 def _fmt(us):
@@ -148,7 +182,7 @@ def main() -> None:
     dims = [int(x) for x in args.dims.split(",")]
 
     header = (f"{'dim':>3} {'n':>5} | {'act mean ± std (ms)':>22} {'act med (us)':>12} | "
-              f"{'kernel med (us)':>15} {'tight (us)':>10} | {'paper (ms)':>10} {'paper/act':>9} "
+              f"{'kernel med (us)':>15} {'tight (us)':>10} {'states min-max':>14} | {'paper (ms)':>10} {'paper/act':>9} "
               f"{'paper/kernel':>12} | {'numpy before (us)':>17}")
     ref_before = machine.reference_seconds()
     print(f"machine reference (10^7 Python additions): {ref_before:.2f} s")
@@ -162,28 +196,30 @@ def main() -> None:
         mod = nav2d_v0 if dim == 2 else nav3d_v0
         loops[dim, n] = InLoop(mod, n)
         loops[dim, n].run(args.warmup, record=False)
-        tights[dim, n] = TightLoop(mod, n)
+        tights[dim, n] = TightLoop(mod, n, warmup=args.warmup, steps=_steps(args.steps, n))
     for _ in range(args.rounds):
         for dim, n in configs:
-            steps = args.steps if n <= 100 else max(50, args.steps // 3)
-            loops[dim, n].run(max(1, steps // args.rounds))
-            tights[dim, n].run(max(1, (2000 if n <= 100 else 200) // args.rounds))
+            loops[dim, n].run(max(1, _steps(args.steps, n) // args.rounds))
+            tights[dim, n].run(max(1, (200 if n <= 100 else 20) // args.rounds))
     rows = []
     for dim, n in configs:
         act_us, kernel_us = np.array(loops[dim, n].act_us), np.array(loops[dim, n].kernel_us)
         mean_std, act_med = _fmt(act_us)
         kern_med = float(np.median(kernel_us)) if len(kernel_us) else float("nan")
-        tight = float(np.median(tights[dim, n].us))
+        tight = tights[dim, n].median()
+        states = tights[dim, n].per_state()
         paper = PAPER_MS[dim].get(n)
         before = NUMPY_BEFORE_US.get((dim, n))
         row = dict(dim=dim, n=n, mean_std=mean_std, act_med=act_med, kern_med=kern_med,
-                   tight=tight, paper=paper, before=before)
+                   tight=tight, tight_lo=float(states.min()), tight_hi=float(states.max()),
+                   paper=paper, before=before)
         rows.append(row)
         paper_s = f"{paper:10.2f}" if paper else f"{'-':>10}"
         r_act = f"{paper * 1e3 / act_med:9.1f}" if paper else f"{'-':>9}"
         r_ker = f"{paper * 1e3 / kern_med:12.1f}" if paper else f"{'-':>12}"
         before_s = f"{before:17.0f}" if before else f"{'-':>17}"
-        print(f"{dim:>3} {n:>5} | {mean_std:>22} {act_med:12.1f} | {kern_med:15.1f} {tight:10.1f} | "
+        span = f"{row['tight_lo']:.1f}-{row['tight_hi']:.1f}"
+        print(f"{dim:>3} {n:>5} | {mean_std:>22} {act_med:12.1f} | {kern_med:15.1f} {tight:10.1f} {span:>14} | "
               f"{paper_s} {r_act} {r_ker} | {before_s}", flush=True)
 
     ref_after = machine.reference_seconds()
@@ -200,10 +236,13 @@ def main() -> None:
         "* **act**: the whole `policy.act(obs)` (PettingZoo dicts in and out);",
         "* **kernel**: the compiled step inside it (`policies.stt.kernels.policy_step`),",
         "  the quantity comparable with the paper's Table 2 (MATLAB, their machine).",
-        "* **tight**: the same compiled step called 2000 times in a row on one saved state",
-        "  (warm caches and branch predictors): what a micro-benchmark would report;",
-        "  with the env stepped in between (*kernel*) the same step takes up to ~2x",
-        "  longer at small n (cold caches, untrained branch predictors), ~1.1x at n = 1000.",
+        "* **tight**: the same compiled step replayed on every 10th state of the same",
+        "  timed episode steps, each state called 200 times in a row (warm caches and",
+        "  branch predictors: what a micro-benchmark would report); median over the",
+        "  states of each state's median. Same work as *kernel*: the ratio kernel / tight",
+        "  is the cost of running cold, with the env stepped in between. The spread",
+        "  over the states is the spread of the work: agents far apart (only the goal",
+        "  flow and the limiter's checks) against the crowded middle of the swap.",
         "* ratios are paper / ours (> 1: we are faster).",
         "",
         f"Command: `python benchmarks/stt_step.py{' --scale' if args.scale else ''}` "
@@ -211,8 +250,8 @@ def main() -> None:
         f"configurations so that a slow spell of the shared machine hits them alike; medians).",
         "",
         "| dim | n | act mean ± std (ms) | act median (µs) | kernel median (µs) | tight (µs) "
-        "| paper (ms) | paper / act | paper / kernel | numpy before (µs) |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| tight, fastest–slowest state (µs) | paper (ms) | paper / act | paper / kernel | numpy before (µs) |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         paper = r["paper"]
@@ -221,7 +260,7 @@ def main() -> None:
         before = f"{r['before']:.0f}" if r["before"] else "–"
         lines.append(
             f"| {r['dim']}D | {r['n']} | {r['mean_std']} | {r['act_med']:.1f} | {r['kern_med']:.1f} | "
-            f"{r['tight']:.1f} | "
+            f"{r['tight']:.1f} | {r['tight_lo']:.1f}–{r['tight_hi']:.1f} | "
             f"{paper if paper else '–'} | {r_act} | {r_ker} | {before} |")
     lines += [
         "",

@@ -93,9 +93,22 @@ def _arena(rng, obstacle_radius=0.18, obstacle_speed=0.12):
     )
 
 
-def _narrow_passage(rng, gap=1.1, half_length=4.0, wall_radius=0.3, wall_extent=5.0):
-    """2 robots swap through a gap in a wall of static balls that fits one tube."""
+def _narrow_passage(rng, gap=1.1, half_length=4.0, wall_radius=0.3, wall_extent=5.0,
+                    social_range=None):
+    """2 robots swap through a gap in a wall of static balls that fits one tube.
+
+    ``social_range=(lo, hi)`` draws each robot's social index uniformly from it
+    at every reset (the default is the paper's fixed pair 0.1 / 0.9), so which
+    side is egoistic changes from episode to episode: a learner must read the
+    indices to know who goes first."""
     start = np.array([[-half_length, 0.0], [half_length, 0.0]])
+    if social_range is None:
+        social = np.array([0.1, 0.9])
+    else:
+        lo, hi = (float(v) for v in social_range)
+        if not 0.0 < lo <= hi < 1.0:
+            raise ValueError(f"social_range must satisfy 0 < lo <= hi < 1, got {social_range}")
+        social = rng.uniform(lo, hi, size=2)
     ys = []
     y = gap / 2 + wall_radius
     while y <= wall_extent:
@@ -104,7 +117,7 @@ def _narrow_passage(rng, gap=1.1, half_length=4.0, wall_radius=0.3, wall_extent=
     specs = [dict(kind="static", position=(0.0, yy), radius=wall_radius) for yy in ys]
     return dict(
         dim=2, start=start, target=start[::-1].copy(), ball_radius=0.6,
-        t_c=16.0, social=np.array([0.1, 0.9]), body_radius=0.15, order=1, action_bound=3.0,
+        t_c=16.0, social=social, body_radius=0.15, order=1, action_bound=3.0,
         obstacles=ObstacleSet.build(2, specs), horizon=20.0, sensing_range=2.0,
         bounds=None, walls=False,
     )

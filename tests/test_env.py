@@ -273,6 +273,23 @@ def test_static_obstacle_on_a_target_raises():
         scenarios.make("narrow_passage", half_length=0.8, gap=0.2)
 
 
+def test_narrow_passage_social_range_redraws_indices_every_reset():
+    assert scenarios.make("narrow_passage").social.tolist() == [0.1, 0.9]  # the paper's pair
+    draws = np.array([scenarios.make("narrow_passage", rng=s, social_range=(0.2, 0.6)).social
+                      for s in range(30)])
+    assert np.all((draws >= 0.2) & (draws <= 0.6))
+    assert (draws[:, 0] < draws[:, 1]).any() and (draws[:, 0] > draws[:, 1]).any()
+    env = nav2d_v0.parallel_env(scenario="narrow_passage", social_range=(0.1, 0.9))
+    seen = set()
+    for seed in range(3):
+        _, infos = env.reset(seed=seed)
+        seen.add(round(infos["agent_0"]["task"]["social"], 6))
+    assert len(seen) == 3
+    for bad in ((0.0, 0.5), (0.6, 0.4), (0.5, 1.0)):
+        with pytest.raises(ValueError, match="social_range"):
+            scenarios.make("narrow_passage", social_range=bad)
+
+
 def test_overlapping_targets_raise():
     from stt_env.obstacles import ObstacleSet
     from stt_env.task import validate_task

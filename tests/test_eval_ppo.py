@@ -33,3 +33,25 @@ def test_evaluate_policy_reports_per_agent_records():
     assert len(seed["social"]) == len(seed["reach_time"]) == len(seed["path_excess"]) == 3
     assert row["success_rate"] == 1.0 and row["agents_arrived"] == 1.0
     assert -1.0 <= row["giveway_time_corr"] <= 1.0
+
+
+def test_arrival_order_counts_egoist_first_pairs():
+    from train.eval_ppo import arrival_order
+
+    # s: 0.1 arrives first, 0.5 second, 0.9 never: one pair, concordant
+    assert arrival_order([0.1, 0.5, 0.9], [3.0, 4.0, math.inf]) == (1.0, 1)
+    # altruist first in both pairs with the egoist; the 0.5 / 0.9 pair concordant
+    assert arrival_order([0.1, 0.5, 0.9], [5.0, 4.0, 4.5]) == (1.0, 3)
+    # equal social indices make no pair; a tie in time counts one half
+    assert arrival_order([0.3, 0.3], [1.0, 2.0]) == (0.0, 0)
+    assert arrival_order([0.2, 0.8], [2.0, 2.0]) == (0.5, 1)
+
+
+def test_sign_test_p_values():
+    from train.eval_ppo import sign_test_p
+
+    assert sign_test_p(10, 10) == pytest.approx(2 / 1024)
+    assert sign_test_p(0, 10) == pytest.approx(2 / 1024)
+    assert sign_test_p(5, 10) == 1.0
+    assert sign_test_p(8, 10) == pytest.approx(2 * (45 + 10 + 1) / 1024)
+    assert math.isnan(sign_test_p(0, 0))

@@ -60,3 +60,15 @@ def test_checkpoint_layout_mismatch_is_an_error(tmp_path):
     with pytest.raises(ValueError, match="no PPO checkpoint"):
         make_policy("ppo", nav2d_v0.parallel_env(scenario="random_swap", n_agents=5),
                     path=tmp_path / "missing.zip")
+
+
+def test_scenario_kwargs_pass_a_count_only_where_it_is_taken():
+    from train.train_ppo import config_from_args, build_parser, scenario_kwargs
+
+    assert scenario_kwargs("random_swap", None) == {"scenario": "random_swap", "n_agents": 5}
+    assert scenario_kwargs("random_swap", 3)["n_agents"] == 3
+    assert scenario_kwargs("narrow_passage", None) == {"scenario": "narrow_passage"}
+    with pytest.raises(ValueError, match="fixed number of agents"):
+        scenario_kwargs("narrow_passage", 2)
+    cfg = config_from_args(build_parser().parse_args(["--scenario", "narrow_passage"]))
+    assert cfg["name"] == "ppo_narrow_passage_2d" and cfg["n_agents"] is None

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from train.train_ppo import _kv, _parse_seeds
+from train.train_ppo import _kv, _parse_seeds, scenario_kwargs
 
 
 def path_excess(res) -> tuple[np.ndarray, np.ndarray]:
@@ -102,8 +102,46 @@ def evaluate_policy(name: str, env_fn, seeds: list[int], label: str | None = Non
         "act_ms_mean": float(np.mean(act_ms)),
         **giveway_stats(np.concatenate(soc_all), np.concatenate(exc_all)),
         "giveway_time_corr": _time_corr(per_seed),
+        **_order_stats(per_seed),
         "per_seed": per_seed,
     }
+
+
+def arrival_order(social: np.ndarray, reach: np.ndarray) -> tuple[float, int]:
+    """Give-way in order, for one episode: over the pairs of agents that both
+    arrived and have different social indices, how many arrived egoist first
+    (the lower s strictly earlier; a tie in time counts one half). Returns
+    (concordant count, number of pairs). In a two-robot bottleneck this is
+    "the more egoistic robot went through first"."""
+    social, reach = np.asarray(social, float), np.asarray(reach, float)
+    ok = np.isfinite(reach)
+    s, t = social[ok], reach[ok]
+    ds = s[:, None] - s[None, :]
+    dt = t[:, None] - t[None, :]
+    upper = np.triu(np.ones_like(ds, dtype=bool), 1) & (ds != 0)
+    score = np.where(np.sign(ds) == np.sign(dt), 1.0, np.where(dt == 0, 0.5, 0.0))
+    return float(score[upper].sum()), int(upper.sum())
+
+
+def sign_test_p(k: float, n: int) -> float:
+    """Two-sided exact binomial p-value of k successes in n fair trials (k
+    rounded down; ties in arrival order make k a half-integer)."""
+    from math import comb
+
+    if n == 0:
+        return float("nan")
+    k = int(np.floor(k))
+    tail = sum(comb(n, i) for i in range(max(k, n - k), n + 1)) / 2 ** n
+    return float(min(1.0, 2 * tail))
+
+
+def _order_stats(per_seed: list[dict]) -> dict:
+    k = n = 0
+    for p in per_seed:
+        dk, dn = arrival_order(p["social"], p["reach_time"])
+        k, n = k + dk, n + dn
+    return {"egoist_first": k / n if n else float("nan"), "egoist_first_pairs": n,
+            "egoist_first_p": sign_test_p(k, n)}
 
 
 def _time_corr(per_seed: list[dict]) -> float:
@@ -119,7 +157,8 @@ def _time_corr(per_seed: list[dict]) -> float:
 def table(rows: list[dict]) -> str:
     head = ("| policy | success | collision-free | agents reached by t_c | mean arrival time (arrived agents) "
             "| mean t_c | median min agent clearance | give-way corr(s, path excess) | path excess s<0.5 / s≥0.5 "
-            "| corr(s, arrival time) | act ms/step |\n|---|---|---|---|---|---|---|---|---|---|---|")
+            "| corr(s, arrival time) | egoist arrives first (pairs, p) | act ms/step |"
+            "\n|---|---|---|---|---|---|---|---|---|---|---|---|")
     lines = [head]
     for r in rows:
         rt = f"{r['reach_time_mean']:.2f} s" if r["reach_time_mean"] is not None else "–"
@@ -127,7 +166,8 @@ def table(rows: list[dict]) -> str:
                      f"{r['agents_reached_by_tc']:.2f} | {rt} ({r['agents_arrived']:.0%} arrived) | "
                      f"{r['t_c_mean']:.2f} s | {r['min_clearance_agents_median']:.3f} m | "
                      f"{r['giveway_corr']:+.2f} | {r['path_excess_s_lt_0.5']:.3f} / {r['path_excess_s_ge_0.5']:.3f} | "
-                     f"{r['giveway_time_corr']:+.2f} | {r['act_ms_mean']:.2f} |")
+                     f"{r['giveway_time_corr']:+.2f} | {r['egoist_first']:.2f} ({r['egoist_first_pairs']}, "
+                     f"p = {r['egoist_first_p']:.2g}) | {r['act_ms_mean']:.2f} |")
     return "\n".join(lines)
 
 
@@ -171,7 +211,8 @@ def _figure(rows: list[dict], path: Path, title: str) -> None:
 def main(argv: list[str] | None = None) -> list[dict]:
     p = argparse.ArgumentParser(prog="eval_ppo", description=__doc__.split("\n\n")[0])
     p.add_argument("--scenario", default="random_swap")
-    p.add_argument("--n-agents", type=int, default=5)
+    p.add_argument("--n-agents", type=int, default=None,
+                   help="agents, for scenarios that take n_agents (default 5)")
     p.add_argument("--dim", type=int, default=2, choices=(2, 3))
     p.add_argument("--policies", default="nominal,stt,ppo",
                    help="comma list of policy names or LABEL=NAME (e.g. ppo_new=ppo with --policy-kw ppo_new:path=...)")
@@ -184,7 +225,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
     from stt_env import nav2d_v0, nav3d_v0
 
     module = nav2d_v0 if args.dim == 2 else nav3d_v0
-    env_kw = {"scenario": args.scenario, "n_agents": args.n_agents, **_kv(args.env_kw)}
+    env_kw = {**scenario_kwargs(args.scenario, args.n_agents), **_kv(args.env_kw)}
+    n_label = f" n={env_kw['n_agents']}" if "n_agents" in env_kw else ""
     seeds = _parse_seeds(args.seeds)
     pkw: dict[str, dict] = {}
     for item in args.policy_kw:
@@ -193,13 +235,13 @@ def main(argv: list[str] | None = None) -> list[dict]:
     entries = [_split_label(e) for e in args.policies.split(",") if e]
     rows = [evaluate_policy(name, lambda: module.parallel_env(**env_kw), seeds, label=label, **pkw.get(label, {}))
             for label, name in entries]
-    title = f"{args.scenario} {args.dim}D n={args.n_agents}, seeds {args.seeds}"
+    title = f"{args.scenario} {args.dim}D{n_label}, seeds {args.seeds}"
     print(title)
     print(table(rows))
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        stem = f"eval_{args.scenario}_{args.dim}d_n{args.n_agents}"
+        stem = f"eval_{args.scenario}_{args.dim}d" + (f"_n{env_kw['n_agents']}" if "n_agents" in env_kw else "")
         (out / f"{stem}.json").write_text(json.dumps({"env_kwargs": env_kw, "results": rows}, indent=2))
         _figure(rows, out / f"{stem}.png", title)
         from policies import make_policy

@@ -56,7 +56,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="train_ppo", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--scenario", default="random_swap")
-    p.add_argument("--n-agents", type=int, default=5)
+    p.add_argument("--n-agents", type=int, default=None,
+                   help="agents, for scenarios that take n_agents (default 5); fixed scenarios keep theirs")
     p.add_argument("--dim", type=int, default=2, choices=(2, 3))
     p.add_argument("--timesteps", type=int, default=1_000_000, help="agent-decisions (SB3 timesteps)")
     p.add_argument("--seed", type=int, default=0)
@@ -111,8 +112,21 @@ def _kv(items: list[str]) -> dict:
     return out
 
 
+def scenario_kwargs(scenario: str, n_agents: int | None) -> dict:
+    """``{"scenario": ..., "n_agents": ...}`` for scenarios that take ``n_agents``
+    (default 5); fixed scenarios (e.g. ``narrow_passage``) get no count, and
+    asking one for a count is an error rather than silently ignored."""
+    from stt_env import scenarios
+
+    if "n_agents" in scenarios.valid_kwargs(scenario):
+        return {"scenario": scenario, "n_agents": 5 if n_agents is None else int(n_agents)}
+    if n_agents is not None:
+        raise ValueError(f"scenario {scenario!r} has a fixed number of agents; drop --n-agents")
+    return {"scenario": scenario}
+
+
 def env_kwargs(cfg: dict) -> dict:
-    return {"scenario": cfg["scenario"], "n_agents": cfg["n_agents"],
+    return {**scenario_kwargs(cfg["scenario"], cfg["n_agents"]),
             "reward_weights": cfg["reward_weights"], "comfort_distance": cfg["comfort_distance"],
             **cfg["env_kw"]}
 
@@ -128,8 +142,10 @@ def config_from_args(args: argparse.Namespace) -> dict:
     rewards = {**DEFAULT_REWARD, **{k: float(v) for k, v in _kv(args.reward).items()}}
     if args.proximity_weight is not None:
         rewards["proximity"] = float(args.proximity_weight)
-    name = args.name or f"ppo_{args.scenario}_{args.dim}d_n{args.n_agents}"
+    n_agents = scenario_kwargs(args.scenario, args.n_agents).get("n_agents")
+    name = args.name or f"ppo_{args.scenario}_{args.dim}d" + (f"_n{n_agents}" if n_agents else "")
     cfg = {k: v for k, v in vars(args).items() if k not in ("reward", "env_kw", "proximity_weight")}
+    cfg["n_agents"] = n_agents
     cfg.update(name=name, reward_weights=rewards, proximity_weight=rewards["proximity"], env_kw=_kv(args.env_kw),
                eval_seeds=_parse_seeds(args.eval_seeds),
                net_arch=[int(x) for x in str(args.net_arch).split(",") if x],
