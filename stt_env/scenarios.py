@@ -94,14 +94,22 @@ def _arena(rng, obstacle_radius=0.18, obstacle_speed=0.12):
 
 
 def _narrow_passage(rng, gap=1.1, half_length=4.0, wall_radius=0.3, wall_extent=5.0,
-                    social_range=None):
+                    social_range=None, lateral_jitter=0.0):
     """2 robots swap through a gap in a wall of static balls that fits one tube.
 
     ``social_range=(lo, hi)`` draws each robot's social index uniformly from it
     at every reset (the default is the paper's fixed pair 0.1 / 0.9), so which
     side is egoistic changes from episode to episode: a learner must read the
-    indices to know who goes first."""
+    indices to know who goes first. ``lateral_jitter=j`` draws every start and
+    target height uniformly in [-j, j] (default 0: both on the gap's axis)."""
+    j = float(lateral_jitter)
+    if not 0.0 <= j < wall_extent:
+        raise ValueError(f"lateral_jitter must be in [0, wall_extent = {wall_extent}), got {lateral_jitter}")
     start = np.array([[-half_length, 0.0], [half_length, 0.0]])
+    target = start[::-1].copy()
+    if j > 0.0:
+        start[:, 1] = rng.uniform(-j, j, size=2)
+        target[:, 1] = rng.uniform(-j, j, size=2)
     if social_range is None:
         social = np.array([0.1, 0.9])
     else:
@@ -116,7 +124,7 @@ def _narrow_passage(rng, gap=1.1, half_length=4.0, wall_radius=0.3, wall_extent=
         y += 2 * wall_radius
     specs = [dict(kind="static", position=(0.0, yy), radius=wall_radius) for yy in ys]
     return dict(
-        dim=2, start=start, target=start[::-1].copy(), ball_radius=0.6,
+        dim=2, start=start, target=target, ball_radius=0.6,
         t_c=16.0, social=social, body_radius=0.15, order=1, action_bound=3.0,
         obstacles=ObstacleSet.build(2, specs), horizon=20.0, sensing_range=2.0,
         bounds=None, walls=False,

@@ -290,6 +290,18 @@ def test_narrow_passage_social_range_redraws_indices_every_reset():
             scenarios.make("narrow_passage", social_range=bad)
 
 
+def test_narrow_passage_lateral_jitter_moves_starts_and_targets_off_axis():
+    plain = scenarios.make("narrow_passage", rng=0)
+    assert np.all(plain.start[:, 1] == 0.0) and np.all(plain.target[:, 1] == 0.0)
+    ys = np.array([np.r_[t.start[:, 1], t.target[:, 1]] for t in
+                   (scenarios.make("narrow_passage", rng=s, lateral_jitter=1.5) for s in range(20))])
+    assert np.all(np.abs(ys) <= 1.5) and ys.std() > 0.5
+    task = scenarios.make("narrow_passage", rng=1, lateral_jitter=1.5)
+    assert np.all(np.abs(task.start[:, 0]) == 4.0) and np.all(task.target[:, 0] == -task.start[:, 0])
+    with pytest.raises(ValueError, match="lateral_jitter"):
+        scenarios.make("narrow_passage", lateral_jitter=-0.1)
+
+
 def test_overlapping_targets_raise():
     from stt_env.obstacles import ObstacleSet
     from stt_env.task import validate_task
