@@ -55,3 +55,14 @@ def test_sign_test_p_values():
     assert sign_test_p(5, 10) == 1.0
     assert sign_test_p(8, 10) == pytest.approx(2 * (45 + 10 + 1) / 1024)
     assert math.isnan(sign_test_p(0, 0))
+
+
+def test_main_runs_a_fixed_pair_scenario_and_counts_the_order():
+    from train.eval_ppo import main
+
+    rows = main(["--scenario", "narrow_passage", "--policies", "nominal", "--seeds", "3",
+                 "--env-kw", "social_range=[0.1,0.9]"])
+    (row,) = rows
+    assert row["per_seed"][0]["social"] != [0.1, 0.9]  # drawn, not the paper's pair
+    assert row["agents_arrived"] == 1.0 and row["egoist_first_pairs"] == 1
+    assert row["egoist_first"] in (0.0, 0.5, 1.0) and row["egoist_first_p"] == 1.0

@@ -11,7 +11,10 @@ compares two checkpoints under their own labels.
 
 The give-way columns correlate each agent's social index with its path excess
 (path length until arrival / straight start-target distance - 1) over all
-agents of all seeds (:func:`path_excess`).
+agents of all seeds (:func:`path_excess`) and with its arrival time, and count
+how often the more egoistic agent of a pair arrives first, with a sign test
+(:func:`arrival_order`; in a two-robot bottleneck: who went through first).
+``--scenario narrow_passage`` (a fixed pair) takes no ``--n-agents``.
 """
 
 from __future__ import annotations
