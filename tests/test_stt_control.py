@@ -55,8 +55,9 @@ def test_never_nan_and_reports_near_and_outside_boundary(ratio, angle, r, rho, o
     distance = np.linalg.norm(y - c)
     # |r2| dt <= ||y - c||: one step never passes the centre (DESIGN §3.6)
     assert np.linalg.norm(res.r2[0]) * DT <= distance + 1e-12
-    inside = room > 0 and distance < room
-    assert bool(res.left_tube[0]) == (not inside)
+    e = distance / room if room > 0 else np.inf
+    if abs(e - 1.0) > 1e-12:  # on the boundary itself the flag depends on rounding
+        assert bool(res.left_tube[0]) == (e >= 1.0)
     if order == 1 and distance > 0:
         # stage 1 keeps its direction (towards the centre) after box scaling
         cos = np.dot(res.action[0], c - y) / (np.linalg.norm(res.action[0]) * distance + 1e-300)
