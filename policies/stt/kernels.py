@@ -64,6 +64,7 @@ F_LEFT_TUBE, F_LEFT_FUNNEL, F_SATURATED, F_OVERSHOOT = range(4)
 SLIDE_TOL = 0.1          # obstacle slide blend (tubes.SLIDE_TOL re-exports it)
 GRID_MIN_AGENTS = 48     # auto: brute-force neighbour lists below, uniform grid from here
 INF = math.inf
+NAN = math.nan
 
 _JIT = dict(cache=True, error_model="numpy", nogil=True)
 # helpers that take arrays and run per agent / per pair: inlined at numba-IR level,
@@ -814,6 +815,11 @@ def advance_tubes(c, t, dt, substeps, P, target, dim, literal, hold, theta,
             rebuilds += 1
         _log_weights(P, t_i, lw, ld, w)
         listed_min = INF
+        # the goal-flow factor depends on (t_c, h1) only: agents that share them
+        # (a common prescribed time) reuse it -- one pow per group, same value
+        last_tc = NAN
+        last_h1 = NAN
+        factor = 1.0
         for k in range(n):
             ckx, cky, ckz = c[k, 0], c[k, 1], c[k, 2]
             r_min_k = P[k, P_RMIN]
@@ -879,7 +885,10 @@ def advance_tubes(c, t, dt, substeps, P, target, dim, literal, hold, theta,
                     fz += az
             # avoidance speed cap, explicit repulsion step, then the exact goal flow
             sc = speed_scale(math.sqrt(fx * fx + fy * fy + fz * fz), P[k, P_VCAP])
-            factor = goal_factor(P[k, P_TC], P[k, P_H1], t_i, h)
+            if P[k, P_TC] != last_tc or P[k, P_H1] != last_h1:
+                last_tc = P[k, P_TC]
+                last_h1 = P[k, P_H1]
+                factor = goal_factor(last_tc, last_h1, t_i, h)
             px = ckx + h * (fx * sc)
             py = cky + h * (fy * sc)
             pz = ckz + h * (fz * sc)
