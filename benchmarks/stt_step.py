@@ -156,6 +156,14 @@ class TightLoop:
         return float(np.median(self.per_state()))
 
 
+def whole_episode(mod, n: int, seed: int = 0, **env_kw) -> np.ndarray:
+    """Kernel us of every step of one whole episode (from its second step, the
+    first loads the JIT cache), as the paper's Table 2 averages over a run."""
+    loop = InLoop(mod, n, seed, **env_kw)
+    loop.run(loop.env.unwrapped.max_cycles)
+    return np.array(loop.kernel_us[1:])
+
+
 def _steps(steps: int, n: int) -> int:
     """Timed steps of configuration n (fewer at n = 1000, where a step is slow)."""
     return steps if n <= 100 else max(50, steps // 3)
@@ -182,7 +190,7 @@ def main() -> None:
     dims = [int(x) for x in args.dims.split(",")]
 
     header = (f"{'dim':>3} {'n':>5} | {'act mean ± std (ms)':>22} {'act med (us)':>12} | "
-              f"{'kernel med (us)':>15} {'tight (us)':>10} {'states min-max':>14} | {'paper (ms)':>10} {'paper/act':>9} "
+              f"{'kernel med (us)':>15} {'tight (us)':>10} {'states min-max':>14} {'episode med/mean':>15} | {'paper (ms)':>10} {'paper/act':>9} "
               f"{'paper/kernel':>12} | {'numpy before (us)':>17}")
     ref_before = machine.reference_seconds()
     print(f"machine reference (10^7 Python additions): {ref_before:.2f} s")
@@ -210,7 +218,10 @@ def main() -> None:
         states = tights[dim, n].per_state()
         paper = PAPER_MS[dim].get(n)
         before = NUMPY_BEFORE_US.get((dim, n))
+        whole = whole_episode(nav2d_v0 if dim == 2 else nav3d_v0, n) if n <= 100 else None
         row = dict(dim=dim, n=n, mean_std=mean_std, act_med=act_med, kern_med=kern_med,
+                   ep_med=float(np.median(whole)) if whole is not None else None,
+                   ep_mean=float(whole.mean()) if whole is not None else None,
                    tight=tight, tight_lo=float(states.min()), tight_hi=float(states.max()),
                    paper=paper, before=before)
         rows.append(row)
@@ -219,7 +230,9 @@ def main() -> None:
         r_ker = f"{paper * 1e3 / kern_med:12.1f}" if paper else f"{'-':>12}"
         before_s = f"{before:17.0f}" if before else f"{'-':>17}"
         span = f"{row['tight_lo']:.1f}-{row['tight_hi']:.1f}"
-        print(f"{dim:>3} {n:>5} | {mean_std:>22} {act_med:12.1f} | {kern_med:15.1f} {tight:10.1f} {span:>14} | "
+        ep = f"{row['ep_med']:.1f} / {row['ep_mean']:.1f}" if whole is not None else "-"
+        print(f"{dim:>3} {n:>5} | {mean_std:>22} {act_med:12.1f} | {kern_med:15.1f} {tight:10.1f} {span:>14} "
+              f"{ep:>15} | "
               f"{paper_s} {r_act} {r_ker} | {before_s}", flush=True)
 
     ref_after = machine.reference_seconds()
@@ -244,6 +257,11 @@ def main() -> None:
         "  the cost of running cold, with the env stepped in between. The spread over",
         "  the states is the spread of the work: agents far apart (only the goal flow",
         "  and the limiter's checks) against the crowded middle of the swap.",
+        "* **whole episode**: the kernel in the env loop over every step of one whole",
+        "  episode (seed 0, n <= 100), as the paper's Table 2 averages over a run. The",
+        "  timed window above (steps 20-320) is mostly the crowded crossing; a whole",
+        "  2D episode also holds the cheap approach and the time at the targets, while",
+        "  3D tubes stay jammed near the centre long after t_c (decision 9).",
         "* ratios are paper / ours (> 1: we are faster).",
         "* The shared machine has fast and slow spells that the Python reference",
         "  timing below does not always show, at n = 1000 most: the same code has",
@@ -254,8 +272,9 @@ def main() -> None:
         f"configurations so that a slow spell of the shared machine hits them alike; medians).",
         "",
         "| dim | n | act mean ± std (ms) | act median (µs) | kernel median (µs) | tight (µs) "
-        "| tight, fastest–slowest state (µs) | paper (ms) | paper / act | paper / kernel | numpy before (µs) |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| tight, fastest–slowest state (µs) | kernel, whole episode: median / mean (µs) "
+        "| paper (ms) | paper / act | paper / kernel | numpy before (µs) |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         paper = r["paper"]
@@ -265,6 +284,7 @@ def main() -> None:
         lines.append(
             f"| {r['dim']}D | {r['n']} | {r['mean_std']} | {r['act_med']:.1f} | {r['kern_med']:.1f} | "
             f"{r['tight']:.1f} | {r['tight_lo']:.1f}–{r['tight_hi']:.1f} | "
+            + (f"{r['ep_med']:.1f} / {r['ep_mean']:.1f} | " if r["ep_med"] is not None else "– | ") +
             f"{paper if paper else '–'} | {r_act} | {r_ker} | {before} |")
     lines += [
         "",

@@ -39,3 +39,10 @@ def test_tight_replay_reproduces_the_loop_bitwise(dim):
         np.testing.assert_array_equal(work[5], actions)
         np.testing.assert_array_equal(work[1], fws)
     assert all(len(u) == 2 for u in tight.us) and tight.median() > 0
+
+
+def test_whole_episode_times_every_step_but_the_first():
+    from stt_env import nav2d_v0
+
+    us = stt_step.whole_episode(nav2d_v0, 3, max_cycles=40)
+    assert us.shape == (39,) and np.all(us > 0)
