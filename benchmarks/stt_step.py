@@ -26,6 +26,7 @@ import argparse
 import platform
 import time
 import warnings
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -48,6 +49,20 @@ NUMPY_BEFORE_US: dict[tuple[int, int], float] = {
 }
 
 
+@contextmanager
+def kernel_hook(hook):
+    """Route every ``kernels.policy_step(*args)`` through ``hook(step, *args)``,
+    ``step`` being the function in place before (the policy looks the kernel up
+    at call time); hooks nest."""
+    from policies.stt import kernels
+    step = kernels.policy_step
+    kernels.policy_step = lambda *args: hook(step, *args)
+    try:
+        yield
+    finally:
+        kernels.policy_step = step
+
+
 class InLoop:
     """The real policy on real observations of ``random_swap``, the env stepped
     between calls; ``run(k)`` times k more steps (``policy.act`` and, inside it,
@@ -65,20 +80,17 @@ class InLoop:
         self.kernel_us: list[float] = []
 
     def run(self, steps: int, record: bool = True) -> None:
-        from policies.stt import kernels
-        original = kernels.policy_step
         kernel: list[float] = []
 
-        def timed(*args):  # looked up by the policy at call time
+        def timed(step, *args):
             t0 = time.perf_counter()
-            out = original(*args)
+            out = step(*args)
             kernel.append(time.perf_counter() - t0)
             return out
 
-        kernels.policy_step = timed
         act: list[float] = []
         env, policy = self.env, self.policy
-        try:
+        with kernel_hook(timed):
             for _ in range(steps):
                 if not env.agents:
                     self.obs, infos = env.reset(seed=self.seed)
@@ -87,8 +99,6 @@ class InLoop:
                 actions = policy.act(self.obs)
                 act.append(time.perf_counter() - t0)
                 self.obs, _, _, _, _ = env.step(actions)
-        finally:
-            kernels.policy_step = original
         if record:
             self.act_us += [1e6 * x for x in act]
             self.kernel_us += [1e6 * x for x in kernel]
@@ -113,24 +123,19 @@ class TightLoop:
 
     def __init__(self, mod, n: int, warmup: int = 20, steps: int = 300, stride: int = 10,
                  seed: int = 0, **env_kw):
-        from policies.stt import kernels
         loop = InLoop(mod, n, seed, **env_kw)
         loop.run(warmup, record=False)
-        original = kernels.policy_step
         self.states: list[tuple] = []
         calls = [0]
 
-        def capture(batch, fws, iws, idx, flags, actions):
+        def capture(step, *args):
             if calls[0] % stride == 0:
-                self.states.append(tuple(a.copy() for a in (batch, fws, iws, idx, flags, actions)))
+                self.states.append(tuple(a.copy() for a in args))
             calls[0] += 1
-            return original(batch, fws, iws, idx, flags, actions)
+            return step(*args)
 
-        kernels.policy_step = capture
-        try:
+        with kernel_hook(capture):
             loop.run(steps, record=False)
-        finally:
-            kernels.policy_step = original
         self.work = [tuple(a.copy() for a in st) for st in self.states]
         self.us: list[list[float]] = [[] for _ in self.states]
 

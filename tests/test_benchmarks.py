@@ -12,26 +12,22 @@ stt_step = pytest.importorskip("stt_step")
 
 @pytest.mark.parametrize("dim", [2, 3])
 def test_tight_replay_reproduces_the_loop_bitwise(dim):
-    from policies.stt import kernels
     from stt_env import nav2d_v0, nav3d_v0
 
     mod = nav2d_v0 if dim == 2 else nav3d_v0
     loop = stt_step.InLoop(mod, 5)
     loop.run(4, record=False)
-    original, outputs, calls = kernels.policy_step, [], [0]
+    outputs, calls = [], [0]
 
-    def capture(batch, fws, iws, idx, flags, actions):
-        needed = original(batch, fws, iws, idx, flags, actions)
+    def capture(step, batch, fws, iws, idx, flags, actions):
+        needed = step(batch, fws, iws, idx, flags, actions)
         if calls[0] % 5 == 0:
             outputs.append((actions.copy(), fws.copy()))
         calls[0] += 1
         return needed
 
-    kernels.policy_step = capture
-    try:
+    with stt_step.kernel_hook(capture):
         loop.run(30, record=False)
-    finally:
-        kernels.policy_step = original
     tight = stt_step.TightLoop(mod, 5, warmup=4, steps=30, stride=5)
     tight.run(2)
     assert len(tight.states) == len(outputs) == 6

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from train.train_ppo import _kv, _parse_seeds, scenario_kwargs
+from train.train_ppo import _kv, _parse_seeds, scenario_kwargs, task_label
 
 
 def path_excess(res) -> tuple[np.ndarray, np.ndarray]:
@@ -229,7 +229,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
 
     module = nav2d_v0 if args.dim == 2 else nav3d_v0
     env_kw = {**scenario_kwargs(args.scenario, args.n_agents), **_kv(args.env_kw)}
-    n_label = f" n={env_kw['n_agents']}" if "n_agents" in env_kw else ""
+    n_agents = env_kw.get("n_agents")
     seeds = _parse_seeds(args.seeds)
     pkw: dict[str, dict] = {}
     for item in args.policy_kw:
@@ -238,13 +238,14 @@ def main(argv: list[str] | None = None) -> list[dict]:
     entries = [_split_label(e) for e in args.policies.split(",") if e]
     rows = [evaluate_policy(name, lambda: module.parallel_env(**env_kw), seeds, label=label, **pkw.get(label, {}))
             for label, name in entries]
-    title = f"{args.scenario} {args.dim}D{n_label}, seeds {args.seeds}"
+    title = f"{args.scenario} {args.dim}D" + (f" n={n_agents}" if n_agents is not None else "") + \
+        f", seeds {args.seeds}"
     print(title)
     print(table(rows))
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        stem = f"eval_{args.scenario}_{args.dim}d" + (f"_n{env_kw['n_agents']}" if "n_agents" in env_kw else "")
+        stem = "eval_" + task_label(args.scenario, args.dim, n_agents)
         (out / f"{stem}.json").write_text(json.dumps({"env_kwargs": env_kw, "results": rows}, indent=2))
         _figure(rows, out / f"{stem}.png", title)
         from policies import make_policy

@@ -125,6 +125,11 @@ def scenario_kwargs(scenario: str, n_agents: int | None) -> dict:
     return {"scenario": scenario}
 
 
+def task_label(scenario: str, dim: int, n_agents: int | None) -> str:
+    """File-name stem of a task: ``random_swap_2d_n5``, ``narrow_passage_2d``."""
+    return f"{scenario}_{dim}d" + (f"_n{n_agents}" if n_agents is not None else "")
+
+
 def env_kwargs(cfg: dict) -> dict:
     return {**scenario_kwargs(cfg["scenario"], cfg["n_agents"]),
             "reward_weights": cfg["reward_weights"], "comfort_distance": cfg["comfort_distance"],
@@ -143,7 +148,7 @@ def config_from_args(args: argparse.Namespace) -> dict:
     if args.proximity_weight is not None:
         rewards["proximity"] = float(args.proximity_weight)
     n_agents = scenario_kwargs(args.scenario, args.n_agents).get("n_agents")
-    name = args.name or f"ppo_{args.scenario}_{args.dim}d" + (f"_n{n_agents}" if n_agents else "")
+    name = args.name or "ppo_" + task_label(args.scenario, args.dim, n_agents)
     cfg = {k: v for k, v in vars(args).items() if k not in ("reward", "env_kw", "proximity_weight")}
     cfg["n_agents"] = n_agents
     cfg.update(name=name, reward_weights=rewards, proximity_weight=rewards["proximity"], env_kw=_kv(args.env_kw),

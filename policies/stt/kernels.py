@@ -772,8 +772,8 @@ def advance_tubes(c, t, dt, substeps, P, target, dim, literal, hold, theta,
     displacement is scaled so no barrier gap closes by more than theta (agents:
     theta/2 each) and to |Delta| <= max_step.  After t_c a tube that nothing
     pushes is moved back onto its target (eq. goal, Thm 1 (i); decision 11 of
-    docs/decisions.md).  Sub-steps starting with a crossed margin are counted.  ``capped`` (n,) is OR-ed.  ``scratch``: >= scratch_size(n,
-    slots) floats.
+    docs/decisions.md).  Sub-steps starting with a crossed margin are counted.
+    ``capped`` (n,) is OR-ed.  ``scratch``: >= scratch_size(n, slots) floats.
 
     Returns (violations, min obstacle gap, min agent gap, ptr, idx, ref, rebuilds);
     the two minima are exact over all pairs when want_gaps, else NaN.
