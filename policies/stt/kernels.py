@@ -815,8 +815,9 @@ def advance_tubes(c, t, dt, substeps, P, target, dim, literal, hold, theta,
             rebuilds += 1
         _log_weights(P, t_i, lw, ld, w)
         listed_min = INF
-        # the goal-flow factor depends on (t_c, h1) only: agents that share them
-        # (a common prescribed time) reuse it -- one pow per group, same value
+        # the exact goal-flow factor (eq. goal, DESIGN §3.2) depends on (t_c, h1)
+        # only: agents that share them (a common prescribed time) reuse it -- one
+        # pow per group, the same value
         last_tc = NAN
         last_h1 = NAN
         factor = 1.0
