@@ -93,8 +93,8 @@ def _arena(rng, obstacle_radius=0.18, obstacle_speed=0.12):
     )
 
 
-def _narrow_passage(rng, gap=1.1, half_length=4.0, wall_radius=0.3, wall_extent=5.0,
-                    social_range=None, lateral_jitter=0.0):
+def _narrow_passage(rng, gap=None, half_length=4.0, wall_radius=0.3, wall_extent=5.0,
+                    social_range=None, lateral_jitter=0.0, gap_range=None):
     """2 robots swap through a gap in a wall of static balls that fits one tube.
 
     ``social_range=(lo, hi)`` draws each robot's social index uniformly from it
@@ -117,11 +117,23 @@ def _narrow_passage(rng, gap=1.1, half_length=4.0, wall_radius=0.3, wall_extent=
         if not 0.0 < lo <= hi < 1.0:
             raise ValueError(f"social_range must satisfy 0 < lo <= hi < 1, got {social_range}")
         social = rng.uniform(lo, hi, size=2)
+    if gap_range is None:
+        gap = 1.1 if gap is None else float(gap)
+        narrowest = gap
+    else:
+        if gap is not None:
+            raise ValueError("give either gap or gap_range, not both")
+        lo, hi = (float(v) for v in gap_range)
+        if not 0.0 < lo <= hi:
+            raise ValueError(f"gap_range must satisfy 0 < lo <= hi, got {gap_range}")
+        gap, narrowest = float(rng.uniform(lo, hi)), lo
+    per_side = 0
+    while narrowest / 2 + wall_radius * (1 + 2 * per_side) <= wall_extent:
+        per_side += 1
     ys = []
-    y = gap / 2 + wall_radius
-    while y <= wall_extent:
+    for k in range(per_side):
+        y = gap / 2 + wall_radius * (1 + 2 * k)
         ys += [y, -y]
-        y += 2 * wall_radius
     specs = [dict(kind="static", position=(0.0, yy), radius=wall_radius) for yy in ys]
     return dict(
         dim=2, start=start, target=target, ball_radius=0.6,

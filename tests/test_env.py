@@ -302,6 +302,28 @@ def test_narrow_passage_lateral_jitter_moves_starts_and_targets_off_axis():
         scenarios.make("narrow_passage", lateral_jitter=-0.1)
 
 
+def test_narrow_passage_gap_range_redraws_the_gap_with_a_fixed_obstacle_count():
+    fixed = scenarios.make("narrow_passage", gap=0.8)
+    inner = np.abs(fixed.obstacles.state(0.0)[0][:, 1]).min() - 0.3
+    assert inner == pytest.approx(0.4)  # the gap's half width
+    halves = []
+    for s in range(30):
+        task = scenarios.make("narrow_passage", rng=s, gap_range=(0.8, 2.0))
+        pos = task.obstacles.state(0.0)[0]
+        assert task.obstacles.m == fixed.obstacles.m  # the layout of the narrowest gap
+        halves.append(np.abs(pos[:, 1]).min() - 0.3)
+    assert 0.4 <= min(halves) and max(halves) <= 1.0 and np.ptp(halves) > 0.3
+    env = nav2d_v0.parallel_env(scenario="narrow_passage", gap_range=(0.8, 2.0))
+    widths = set()
+    for seed in range(3):
+        env.reset(seed=seed)
+        widths.add(round(float(np.abs(env.unwrapped.obstacle_pos[:, 1]).min()), 6))
+    assert len(widths) == 3
+    for bad in (dict(gap_range=(0.0, 1.0)), dict(gap_range=(1.2, 1.0)), dict(gap=1.0, gap_range=(0.8, 1.2))):
+        with pytest.raises(ValueError, match="gap"):
+            scenarios.make("narrow_passage", **bad)
+
+
 def test_overlapping_targets_raise():
     from stt_env.obstacles import ObstacleSet
     from stt_env.task import validate_task

@@ -67,6 +67,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n-envs", type=int, default=8, help="env copies (rows = n_envs * n_agents)")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     p.add_argument("--action-repeat", type=int, default=5, help="env steps per decision")
+    p.add_argument("--frame", choices=("world", "target"), default="world",
+                   help="observation frame: world, or each agent's target-aligned frame of the episode")
     p.add_argument("--n-steps", type=int, default=128, help="vec steps per rollout")
     p.add_argument("--batch-size", type=int, default=1024)
     p.add_argument("--n-epochs", type=int, default=5)
@@ -166,7 +168,8 @@ def evaluate(model, cfg: dict, seeds: list[int], env=None, action_repeat: int | 
     env = env if env is not None else make_env(cfg)
     from train.eval_ppo import giveway_stats, path_excess
 
-    pol = PPOPolicy(env, model=model, action_repeat=action_repeat or cfg["action_repeat"])
+    pol = PPOPolicy(env, model=model, action_repeat=action_repeat or cfg["action_repeat"],
+                    frame=cfg.get("frame", "world"))
     rows, soc, exc = [], [], []
     for s in seeds:
         res = run_episode(env, pol, seed=int(s))
@@ -216,7 +219,7 @@ def train(cfg: dict, progress: bool = True) -> dict:
                          "n_obstacles": layout.n_obstacles, "size": layout.size}
     cfg["dt"], cfg["max_cycles"] = probe.unwrapped.dt, probe.unwrapped.max_cycles
     venv = VecMonitor(ParallelEnvVec(lambda: make_env(cfg), n_envs=cfg["n_envs"], seed=cfg["seed"],
-                                     action_repeat=cfg["action_repeat"]))
+                                     action_repeat=cfg["action_repeat"], frame=cfg.get("frame", "world")))
     policy_kwargs = dict(
         features_extractor_class=SocialAttentionExtractor,
         features_extractor_kwargs=extractor_kwargs(layout, embed_dim=cfg["embed_dim"], n_heads=cfg["n_heads"]),

@@ -3,7 +3,9 @@
 The checkpoint ``<name>.zip`` comes with ``<name>.json``, the training config
 written by ``train/train_ppo.py``; the policy reads from it how actions were
 scaled and how often the policy decided (``action_repeat``), and holds each
-action that many env steps by default, as in training.
+action that many env steps by default, as in training, and in which frame it
+saw its observations (``frame``: ``"world"``, or ``"target"`` for the
+target-aligned frames of :mod:`policies.ppo.frames`, fixed at reset).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import torch as th
 from stable_baselines3 import PPO
 
 from ..base import TaskPolicy
+from .frames import action_to_world, check_frame, target_rotations, to_frame
 
 CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
 DEFAULT_CHECKPOINT = CHECKPOINT_DIR / "ppo_random_swap_2d_n5.zip"
@@ -34,11 +37,12 @@ class PPOPolicy(TaskPolicy):
     model: an in-memory ``PPO`` model instead of a path (used during training).
     deterministic: mean action (default) or a sample.
     action_repeat: env steps each decision is held (default: the training value).
+    frame: observation frame the network was trained in (default: the training value).
     """
 
     def __init__(self, env, path: str | Path | None = None, model: PPO | None = None,
                  device: str = "cpu", deterministic: bool = True, action_repeat: int | None = None,
-                 normalize_actions: bool | None = None):
+                 normalize_actions: bool | None = None, frame: str | None = None):
         super().__init__(env)
         config: dict = {}
         if model is None:
@@ -63,24 +67,39 @@ class PPOPolicy(TaskPolicy):
         self.action_repeat = int(action_repeat or config.get("action_repeat", 1))
         self.normalize_actions = bool(config.get("normalize_actions", True)
                                       if normalize_actions is None else normalize_actions)
+        self.frame = check_frame(frame or config.get("frame", "world"))
         base = env.unwrapped
         self._high = {a: np.asarray(base.action_space(a).high, np.float64) for a in self.agents}
-        self._count, self._held = 0, {}
+        self._count, self._held, self._frames = 0, {}, {}
 
     def reset(self, obs: dict, infos: dict) -> None:
         super().reset(obs, infos)
-        self._count, self._held = 0, {}
+        self._count, self._held, self._frames = 0, {}, {}
+        self._fix_frames(obs)
+
+    def _fix_frames(self, obs: dict) -> None:
+        """Target-aligned frame of every agent not seen yet this episode (from its first observation)."""
+        new = [a for a in obs if a not in self._frames]
+        if self.frame == "target" and new:
+            R = target_rotations(self.layout, np.stack([obs[a] for a in new]))
+            self._frames.update(zip(new, R))
 
     def act(self, obs: dict) -> dict:
         agents = list(obs)
         if self._count % self.action_repeat == 0 or any(a not in self._held for a in agents):
             batch = np.stack([np.asarray(obs[a], np.float32) for a in agents])
+            if self.frame == "target":
+                self._fix_frames(obs)
+                R = np.stack([self._frames[a] for a in agents])
+                batch = to_frame(self.layout, batch, R)
             with th.no_grad():
                 raw, _ = self.model.predict(batch, deterministic=self.deterministic)
             raw = np.asarray(raw, np.float64).reshape(len(agents), -1)
-            for a, r in zip(agents, raw):
-                high = self._high[a]
-                u = np.clip(r, -1.0, 1.0) * high if self.normalize_actions else r
-                self._held[a] = np.clip(u, -high, high).astype(np.float32)
+            high = np.stack([self._high[a] for a in agents])
+            u = np.clip(raw, -1.0, 1.0) * high if self.normalize_actions else raw
+            if self.frame == "target":
+                u = action_to_world(u, R)
+            u = np.clip(u, -high, high).astype(np.float32)
+            self._held.update(zip(agents, u))
         self._count += 1
         return {a: self._held[a].copy() for a in agents}

@@ -26,6 +26,11 @@ Actions: with ``normalize_actions=True`` (default) the action space is
 agents with different bounds share one policy. ``action_repeat=k`` holds each
 action for ``k`` env steps (rewards summed; stops early when the episode ends):
 the policy decides at ``1/(k dt)`` Hz while the physics keeps its own step.
+
+Frames: ``frame="target"`` gives every row its observations in the agent's
+target-aligned frame of the episode (:mod:`policies.ppo.frames`, fixed at
+reset; terminal observations in the frame of the episode they end) and turns
+its actions back to the world frame, clipped to the agent's bounds.
 """
 
 from __future__ import annotations
@@ -37,6 +42,8 @@ import gymnasium
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
+from .frames import action_to_world, check_frame, target_rotations, to_frame
+
 
 class ParallelEnvVec(VecEnv):
     """SB3 ``VecEnv`` over ``n_envs`` copies of a PettingZoo ``ParallelEnv``, one row per agent.
@@ -45,7 +52,7 @@ class ParallelEnvVec(VecEnv):
     """
 
     def __init__(self, env_fn: Callable[[], Any], n_envs: int = 1, seed: int | None = None,
-                 action_repeat: int = 1, normalize_actions: bool = True):
+                 action_repeat: int = 1, normalize_actions: bool = True, frame: str = "world"):
         if int(n_envs) < 1:
             raise ValueError("n_envs must be >= 1")
         if int(action_repeat) < 1:
@@ -54,7 +61,11 @@ class ParallelEnvVec(VecEnv):
         self.n_envs = int(n_envs)
         self.action_repeat = int(action_repeat)
         self.normalize_actions = bool(normalize_actions)
+        self.frame = check_frame(frame)
         first = self.envs[0]
+        self.layout = getattr(getattr(first, "unwrapped", first), "obs_layout", None)
+        if self.frame != "world" and self.layout is None:
+            raise ValueError(f"frame={frame!r} needs an env with an obs_layout (stt_env worlds)")
         self.possible_agents = list(first.possible_agents)
         self.n_agents = len(self.possible_agents)
         spaces = [first.observation_space(a) for a in self.possible_agents]
@@ -78,6 +89,8 @@ class ParallelEnvVec(VecEnv):
         self._env_seeds: list[int | None] = [None] * self.n_envs
         self._actions: np.ndarray | None = None
         self._obs = np.zeros((self.num_envs,) + spaces[0].shape, dtype=spaces[0].dtype)
+        d = acts[0].shape[0]
+        self._R = np.broadcast_to(np.eye(d), (self.num_envs, d, d)).copy()  # per-row frames
         if seed is not None:
             self.seed(seed)
 
@@ -102,8 +115,18 @@ class ParallelEnvVec(VecEnv):
         if list(env.agents) != self.possible_agents:
             raise RuntimeError("every possible agent must be live after reset()")
         rows = self._rows(e)
-        self._obs[rows] = np.stack([obs[a] for a in self.possible_agents])
+        first = np.stack([obs[a] for a in self.possible_agents])
+        if self.frame == "target":
+            self._R[rows] = target_rotations(self.layout, first)
+        self._obs[rows] = self._local(first, rows)
         return [dict(infos.get(a, {})) for a in self.possible_agents]
+
+    def _local(self, obs: np.ndarray, rows: slice | int) -> np.ndarray:
+        """Env observations of ``rows`` in their frames (unchanged in the world frame)."""
+        if self.frame == "world":
+            return obs
+        R = self._R[rows]
+        return to_frame(self.layout, obs, R if R.ndim == 3 else R[None])
 
     def reset(self):
         for e in range(self.n_envs):
@@ -127,6 +150,10 @@ class ParallelEnvVec(VecEnv):
             block = acts[self._rows(e)].astype(np.float64)
             if self._scale is not None:
                 block = np.clip(block, -1.0, 1.0) * self._scale
+            if self.frame == "target":
+                block = action_to_world(block, self._R[self._rows(e)])
+                if self._scale is not None:
+                    block = np.clip(block, -self._scale, self._scale)
             acc = np.zeros(n)
             last_obs: dict = {}
             last_info: dict = {}
@@ -152,12 +179,12 @@ class ParallelEnvVec(VecEnv):
                 i = e * n + k
                 infos[i] = last_info.get(a, {})
                 if not over:
-                    self._obs[i] = last_obs[a]
+                    self._obs[i] = self._local(last_obs[a], i)
             if over:
                 for k, a in enumerate(self.possible_agents):
                     i = e * n + k
                     info = dict(infos[i])
-                    info["terminal_observation"] = np.array(last_obs[a])
+                    info["terminal_observation"] = np.array(self._local(last_obs[a], i))
                     # Time limit, or interrupted by another agent's termination: bootstrap.
                     info["TimeLimit.truncated"] = not bool(term.get(a, False))
                     infos[i] = info
