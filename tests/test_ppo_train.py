@@ -47,6 +47,33 @@ def test_tiny_training_run_end_to_end(tmp_path):
         obs, *_ = env.step(acts)
 
 
+def test_init_from_starts_a_stage_with_the_saved_weights(tmp_path):
+    import torch as th
+    from stable_baselines3 import PPO
+
+    from policies.ppo import ParallelEnvVec
+    from train.train_ppo import build_model, build_parser, config_from_args, make_env
+
+    argv = ["--scenario", "random_swap", "--n-agents", "3", "--embed-dim", "16", "--net-arch", "16",
+            "--n-steps", "16", "--batch-size", "48", "--seed", "3"]
+    cfg = config_from_args(build_parser().parse_args(argv))
+    venv = ParallelEnvVec(lambda: make_env(cfg), n_envs=1, seed=0)
+    layout = venv.envs[0].unwrapped.obs_layout
+    first = build_model(cfg, venv, layout)
+    first.learn(96)  # move the weights away from any initialisation
+    first.save(tmp_path / "stage1.zip")
+    staged = build_model(config_from_args(build_parser().parse_args(
+        argv + ["--seed", "4", "--init-from", str(tmp_path / "stage1.zip")])), venv, layout)
+    fresh = build_model({**cfg, "seed": 4}, venv, layout)
+    saved = PPO.load(tmp_path / "stage1.zip", device="cpu").policy.state_dict()
+    for key, value in saved.items():
+        assert th.equal(staged.policy.state_dict()[key], value), key
+    assert not all(th.equal(fresh.policy.state_dict()[k], v) for k, v in saved.items())
+    assert staged.num_timesteps == 0  # the count (and the optimiser) start afresh
+    with pytest.raises(RuntimeError, match="size mismatch"):
+        build_model({**cfg, "embed_dim": 8, "init_from": str(tmp_path / "stage1.zip")}, venv, layout)
+
+
 def test_checkpoint_layout_mismatch_is_an_error(tmp_path):
     from policies import make_policy
     from policies.ppo import DEFAULT_CHECKPOINT

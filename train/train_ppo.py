@@ -99,6 +99,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "(social index vs path excess) to the selection score")
     p.add_argument("--max-wall-minutes", type=float, default=None,
                    help="stop training (and save) after this wall time")
+    p.add_argument("--init-from", default=None, metavar="ZIP",
+                   help="start from the parameters of a saved model (same network; a curriculum stage)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -199,15 +201,41 @@ def _score(ev: dict, giveway_weight: float = 0.0) -> float:
     return ev["success"] + ev["collision_free"] + ev["reached_by_tc"] + giveway_weight * (g if np.isfinite(g) else 0.0)
 
 
+def build_model(cfg: dict, venv, layout):
+    """The PPO model of config ``cfg`` on ``venv``: the shared attention network,
+    from scratch or, with ``cfg["init_from"]``, with the weights of a saved model."""
+    from stable_baselines3 import PPO
+
+    from policies.ppo import SocialAttentionExtractor, extractor_kwargs
+
+    policy_kwargs = dict(
+        features_extractor_class=SocialAttentionExtractor,
+        features_extractor_kwargs=extractor_kwargs(layout, embed_dim=cfg["embed_dim"], n_heads=cfg["n_heads"]),
+        net_arch=dict(pi=list(cfg["net_arch"]), vf=list(cfg["net_arch"])),
+        log_std_init=cfg["log_std_init"],
+    )
+    model = PPO("MlpPolicy", venv, n_steps=cfg["n_steps"], batch_size=cfg["batch_size"],
+                n_epochs=cfg["n_epochs"], learning_rate=cfg["lr"], gamma=cfg["gamma"],
+                gae_lambda=cfg["gae_lambda"], clip_range=cfg["clip_range"], ent_coef=cfg["ent_coef"],
+                policy_kwargs=policy_kwargs, seed=cfg["seed"], device=cfg["device"], verbose=0)
+    if cfg.get("init_from"):
+        # Only the network's weights carry over (a later curriculum stage); the
+        # optimiser, the schedule and the timestep count start afresh.
+        from stable_baselines3.common.save_util import load_from_zip_file
+
+        _, params, _ = load_from_zip_file(str(cfg["init_from"]), device=cfg["device"], load_data=False)
+        model.policy.load_state_dict(params["policy"], strict=True)
+    return model
+
+
 def train(cfg: dict, progress: bool = True) -> dict:
     """Train with config ``cfg`` (see :func:`config_from_args`); returns the result record."""
     import stable_baselines3
     import torch as th
-    from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import VecMonitor
 
-    from policies.ppo import ParallelEnvVec, SocialAttentionExtractor, extractor_kwargs
+    from policies.ppo import ParallelEnvVec
 
     th.set_num_threads(int(cfg["threads"]))
     out = Path(cfg["out"])
@@ -220,16 +248,7 @@ def train(cfg: dict, progress: bool = True) -> dict:
     cfg["dt"], cfg["max_cycles"] = probe.unwrapped.dt, probe.unwrapped.max_cycles
     venv = VecMonitor(ParallelEnvVec(lambda: make_env(cfg), n_envs=cfg["n_envs"], seed=cfg["seed"],
                                      action_repeat=cfg["action_repeat"], frame=cfg.get("frame", "world")))
-    policy_kwargs = dict(
-        features_extractor_class=SocialAttentionExtractor,
-        features_extractor_kwargs=extractor_kwargs(layout, embed_dim=cfg["embed_dim"], n_heads=cfg["n_heads"]),
-        net_arch=dict(pi=list(cfg["net_arch"]), vf=list(cfg["net_arch"])),
-        log_std_init=cfg["log_std_init"],
-    )
-    model = PPO("MlpPolicy", venv, n_steps=cfg["n_steps"], batch_size=cfg["batch_size"],
-                n_epochs=cfg["n_epochs"], learning_rate=cfg["lr"], gamma=cfg["gamma"],
-                gae_lambda=cfg["gae_lambda"], clip_range=cfg["clip_range"], ent_coef=cfg["ent_coef"],
-                policy_kwargs=policy_kwargs, seed=cfg["seed"], device=cfg["device"], verbose=0)
+    model = build_model(cfg, venv, layout)
 
     curve: list[dict] = []
     stopped_early: dict = {}
