@@ -4,7 +4,8 @@ reports the contacts of that sub-step.
 
 * :class:`Pymunk2DWorld` – agents are dynamic pymunk circles, obstacles kinematic
   circles, optional static arena walls. Contacts come from pymunk collision
-  handlers; pymunk also resolves them (bodies push each other).
+  handlers; the world then separates the bodies in contact (agents cannot
+  drive through obstacles, walls or each other; see :meth:`Pymunk2DWorld.move`).
 * :class:`PointMass3DWorld` – numpy point masses with spherical bodies; contacts
   are detected geometrically (overlap of bodies) and not resolved.
 
@@ -103,21 +104,64 @@ class Pymunk2DWorld:
         self._set_buf = batch.Buffer()
         self._set_buf.set_float_buf(self._records)
         self._get_buf = batch.Buffer()
+        self.body_radius = task.body_radius.astype(np.float64)
+        self.obstacle_radius = task.obstacles.radius.astype(np.float64)
+        self.bounds = np.asarray(task.bounds, np.float64) if task.walls else None
+        self._touching: list[tuple[int, int, int]] = []  # (kind, i, j) of the current sub-step
 
     # pymunk calls these while two shapes touch (every sub-step of the contact)
     def _on_agent_agent(self, arbiter, space, data):
         a, b = arbiter.shapes
-        self.contacts.agent_agent.add((min(a.index, b.index), max(a.index, b.index)))
+        pair = (min(a.index, b.index), max(a.index, b.index))
+        self.contacts.agent_agent.add(pair)
+        self._touching.append((AGENT, *pair))
 
     def _on_agent_obstacle(self, arbiter, space, data):
         a, b = arbiter.shapes
         if a.collision_type != AGENT:
             a, b = b, a
         self.contacts.agent_obstacle.add((a.index, b.index))
+        self._touching.append((OBSTACLE, a.index, b.index))
 
     def _on_agent_wall(self, arbiter, space, data):
         a, b = arbiter.shapes
-        self.contacts.agent_wall.add(a.index if a.collision_type == AGENT else b.index)
+        k = a.index if a.collision_type == AGENT else b.index
+        self.contacts.agent_wall.add(k)
+        self._touching.append((WALL, k, -1))
+
+    def _separate(self, pos: np.ndarray, obstacle_pos: np.ndarray, sweeps: int = 4) -> None:
+        """Push the bodies of this sub-step's contacts apart, in place: an agent
+        leaves an obstacle (or a wall) along the normal by the full overlap, two
+        agents by half of it each. A few Gauss-Seidel sweeps over the touching
+        pairs; the tangential part of the motion is kept, so agents slide along
+        what they touch. Overlaps this creates with bodies that were not touching
+        are met at the next sub-step."""
+        rho, r_obs = self.body_radius, self.obstacle_radius
+        for _ in range(sweeps):
+            moved = False
+            for kind, i, j in self._touching:
+                if kind == WALL:
+                    lo, hi = self.bounds[0] + rho[i], self.bounds[1] - rho[i]
+                    clipped = np.clip(pos[i], lo, hi)
+                    moved |= bool(np.any(clipped != pos[i]))
+                    pos[i] = clipped
+                    continue
+                other = pos[j] if kind == AGENT else obstacle_pos[j]
+                reach = rho[i] + (rho[j] if kind == AGENT else r_obs[j])
+                delta = pos[i] - other
+                dist = float(np.hypot(delta[0], delta[1]))
+                overlap = reach - dist
+                if overlap <= 0.0:
+                    continue
+                normal = delta / dist if dist > 1e-12 else np.array([1.0, 0.0])
+                if kind == AGENT:
+                    pos[i] += 0.5 * overlap * normal
+                    pos[j] -= 0.5 * overlap * normal
+                else:
+                    pos[i] += overlap * normal
+                moved = True
+            if not moved:
+                break
 
     def reset(self, pos: np.ndarray, obstacle_pos: np.ndarray, obstacle_vel: np.ndarray) -> None:
         self._records[:] = 0.0
@@ -133,13 +177,27 @@ class Pymunk2DWorld:
 
     def move(self, pos, vel, obstacle_pos, obstacle_vel, dt: float):
         """Set agents moving at ``vel`` from ``pos`` and obstacles at their
-        closed-form state, step ``dt``; return agent positions and velocities."""
+        closed-form state, step ``dt``; return agent positions and velocities.
+
+        Agents are velocity-commanded: their velocity is set anew every
+        sub-step, so chipmunk's own contact solve (an impulse on the velocity,
+        applied after the positions were integrated) would never act on them,
+        and with no cached arbiters it does not run at all. The contacts pymunk
+        reports are therefore resolved here, on the positions
+        (:meth:`_separate`), and the velocity returned is the motion actually
+        made, ``(new - pos) / dt``. Without contacts nothing changes: the
+        position is pymunk's ``pos + dt * vel``."""
+        self._touching.clear()
         self._write(pos, vel, obstacle_pos, obstacle_vel)
         self.space.step(dt)
         self._get_buf.clear()
         batch.get_space_bodies(self.space, self._fields, self._get_buf)
-        out = np.frombuffer(self._get_buf.float_buf(), dtype=np.float64).reshape(-1, 4)[: self.n].copy()
-        return out[:, 0:2], out[:, 2:4]
+        out = np.frombuffer(self._get_buf.float_buf(), dtype=np.float64).reshape(-1, 4)
+        new, new_vel = out[: self.n, 0:2].copy(), out[: self.n, 2:4].copy()
+        if self._touching:
+            self._separate(new, out[self.n:, 0:2])
+            new_vel = (new - pos) / dt
+        return new, new_vel
 
 
 class PointMass3DWorld:

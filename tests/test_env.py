@@ -95,7 +95,34 @@ def test_agent_driven_into_obstacle_is_reported(mod):
         if any(c[0] == "obstacle" for c in base.monitor.contact_pairs):
             break
     assert any(c[0] == "obstacle" for c in base.monitor.contact_pairs), steps
-    assert base.monitor.summary()["min_clearance_obstacles"] <= 0.0
+    # 3D bodies overlap; 2D bodies are separated after the contact, so they touch
+    assert base.monitor.summary()["min_clearance_obstacles"] <= 1e-3
+
+
+def test_2d_bodies_cannot_drive_through_obstacles_or_each_other():
+    """The 2D world resolves contacts: a robot driven at full speed into the
+    narrow_passage wall stops at it (and slides along it), two robots driven
+    head-on stop at each other; the contacts are still reported."""
+    env = nav2d_v0.parallel_env(scenario="narrow_passage", gap=0.8, max_cycles=200)
+    env.reset(seed=0)
+    base = env.unwrapped
+    base.pos[:] = [[-1.0, 1.3], [1.0, -6.0]]  # agent_0 faces a wall ball at (0, 1.3); agent_1 beyond the wall
+    hits = 0
+    for _ in range(60):
+        _, _, _, _, infos = env.step({"agent_0": np.array([3.0, 0.0], np.float32),
+                                      "agent_1": np.zeros(2, np.float32)})
+        assert base.pos[0, 0] < 0.0  # never past the wall's centre line
+        assert base.step_arrays["clearance_obstacles"][0] > -1e-6
+        hits += infos["agent_0"]["tras"]["collided"]
+    assert hits > 10
+    base.pos[:] = [[-1.0, -6.0], [1.0, -6.0]]
+    for _ in range(40):
+        _, _, _, _, infos = env.step({"agent_0": np.array([3.0, 0.0], np.float32),
+                                      "agent_1": np.array([-3.0, 0.0], np.float32)})
+        assert base.pos[0, 0] < base.pos[1, 0]
+        assert base.step_arrays["clearance_agents"][0] > -1e-6
+    assert infos["agent_0"]["tras"]["collided"] and infos["agent_1"]["tras"]["collided"]
+    np.testing.assert_allclose(base.pos[:, 0], [-0.15, 0.15], atol=1e-6)
 
 
 def test_isolated_agents_reaching_targets_succeed():

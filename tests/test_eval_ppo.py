@@ -60,8 +60,10 @@ def test_sign_test_p_values():
 def test_main_runs_a_fixed_pair_scenario_and_counts_the_order():
     from train.eval_ppo import main
 
+    # a wide gap and off-axis starts: nominal robots slide past each other (on the
+    # axis they would meet head-on and block each other) and both arrive
     rows = main(["--scenario", "narrow_passage", "--policies", "nominal", "--seeds", "3",
-                 "--env-kw", "social_range=[0.1,0.9]"])
+                 "--env-kw", "social_range=[0.1,0.9]", "--env-kw", "gap=2.5", "--env-kw", "lateral_jitter=1.0"])
     (row,) = rows
     assert row["per_seed"][0]["social"] != [0.1, 0.9]  # drawn, not the paper's pair
     assert row["agents_arrived"] == 1.0 and row["egoist_first_pairs"] == 1
