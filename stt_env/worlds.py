@@ -107,60 +107,78 @@ class Pymunk2DWorld:
         self.body_radius = task.body_radius.astype(np.float64)
         self.obstacle_radius = task.obstacles.radius.astype(np.float64)
         self.bounds = np.asarray(task.bounds, np.float64) if task.walls else None
-        self._touching: list[tuple[int, int, int]] = []  # (kind, i, j) of the current sub-step
+        self._touched = False  # a contact was reported in the current sub-step
 
     # pymunk calls these while two shapes touch (every sub-step of the contact)
     def _on_agent_agent(self, arbiter, space, data):
         a, b = arbiter.shapes
         pair = (min(a.index, b.index), max(a.index, b.index))
         self.contacts.agent_agent.add(pair)
-        self._touching.append((AGENT, *pair))
+        self._touched = True
 
     def _on_agent_obstacle(self, arbiter, space, data):
         a, b = arbiter.shapes
         if a.collision_type != AGENT:
             a, b = b, a
         self.contacts.agent_obstacle.add((a.index, b.index))
-        self._touching.append((OBSTACLE, a.index, b.index))
+        self._touched = True
 
     def _on_agent_wall(self, arbiter, space, data):
         a, b = arbiter.shapes
-        k = a.index if a.collision_type == AGENT else b.index
-        self.contacts.agent_wall.add(k)
-        self._touching.append((WALL, k, -1))
+        self.contacts.agent_wall.add(a.index if a.collision_type == AGENT else b.index)
+        self._touched = True
 
-    def _separate(self, pos: np.ndarray, obstacle_pos: np.ndarray, sweeps: int = 4) -> None:
-        """Push the bodies of this sub-step's contacts apart, in place: an agent
-        leaves an obstacle (or a wall) along the normal by the full overlap, two
-        agents by half of it each. A few Gauss-Seidel sweeps over the touching
-        pairs; the tangential part of the motion is kept, so agents slide along
-        what they touch. Overlaps this creates with bodies that were not touching
-        are met at the next sub-step."""
+    def _separate(self, pos: np.ndarray, obstacle_pos: np.ndarray, sweeps: int = 32,
+                  tol: float = 1e-9, margin: float = 0.25) -> None:
+        """Push overlapping bodies apart, in place, after a sub-step in which
+        pymunk reported a contact: an agent leaves an obstacle (or a wall) along
+        the normal by the full overlap, two agents split it. Gauss-Seidel sweeps
+        until no overlap exceeds ``tol`` (at most ``sweeps``) over every pair
+        closer than its contact distance plus ``margin`` (found once with the
+        grid), so a push into a body that was not touching yet is met in the
+        same sub-step. Agent pairs come first in a sweep and obstacles and walls
+        last: a robot wedged between another robot and a wall ends outside the
+        wall, and two robots cannot pass each other in a gap narrower than
+        their two bodies. The tangential part of the motion is kept, so agents
+        slide along what they touch."""
         rho, r_obs = self.body_radius, self.obstacle_radius
+        rho_max = float(rho.max())
+        pairs: list[tuple[int, int, float, bool]] = []  # (i, j, contact distance, j is an agent)
+        if self.n > 1:
+            reach = 2.0 * rho_max + margin
+            offsets, index, _ = neighbours_within(pos, pos, reach, reach)
+            rows = np.repeat(np.arange(self.n), np.diff(offsets))
+            keep = index > rows
+            pairs += [(i, j, rho[i] + rho[j], True) for i, j in zip(rows[keep].tolist(), index[keep].tolist())]
+        if self.m:
+            reach = rho_max + float(r_obs.max()) + margin
+            offsets, index, _ = neighbours_within(pos, obstacle_pos, reach, reach)
+            rows = np.repeat(np.arange(self.n), np.diff(offsets))
+            pairs += [(i, j, rho[i] + r_obs[j], False) for i, j in zip(rows.tolist(), index.tolist())]
+        lo = hi = None
+        if self.bounds is not None:
+            lo, hi = self.bounds[0] + rho[:, None], self.bounds[1] - rho[:, None]
         for _ in range(sweeps):
-            moved = False
-            for kind, i, j in self._touching:
-                if kind == WALL:
-                    lo, hi = self.bounds[0] + rho[i], self.bounds[1] - rho[i]
-                    clipped = np.clip(pos[i], lo, hi)
-                    moved |= bool(np.any(clipped != pos[i]))
-                    pos[i] = clipped
-                    continue
-                other = pos[j] if kind == AGENT else obstacle_pos[j]
-                reach = rho[i] + (rho[j] if kind == AGENT else r_obs[j])
+            worst = 0.0
+            for i, j, contact, agent in pairs:
+                other = pos[j] if agent else obstacle_pos[j]
                 delta = pos[i] - other
                 dist = float(np.hypot(delta[0], delta[1]))
-                overlap = reach - dist
-                if overlap <= 0.0:
+                overlap = contact - dist
+                if overlap <= tol:
                     continue
                 normal = delta / dist if dist > 1e-12 else np.array([1.0, 0.0])
-                if kind == AGENT:
+                if agent:
                     pos[i] += 0.5 * overlap * normal
                     pos[j] -= 0.5 * overlap * normal
                 else:
                     pos[i] += overlap * normal
-                moved = True
-            if not moved:
+                worst = max(worst, overlap)
+            if lo is not None:
+                clipped = np.clip(pos, lo, hi)
+                worst = max(worst, float(np.abs(clipped - pos).max()))
+                pos[:] = clipped
+            if worst <= tol:
                 break
 
     def reset(self, pos: np.ndarray, obstacle_pos: np.ndarray, obstacle_vel: np.ndarray) -> None:
@@ -187,14 +205,14 @@ class Pymunk2DWorld:
         (:meth:`_separate`), and the velocity returned is the motion actually
         made, ``(new - pos) / dt``. Without contacts nothing changes: the
         position is pymunk's ``pos + dt * vel``."""
-        self._touching.clear()
+        self._touched = False
         self._write(pos, vel, obstacle_pos, obstacle_vel)
         self.space.step(dt)
         self._get_buf.clear()
         batch.get_space_bodies(self.space, self._fields, self._get_buf)
         out = np.frombuffer(self._get_buf.float_buf(), dtype=np.float64).reshape(-1, 4)
         new, new_vel = out[: self.n, 0:2].copy(), out[: self.n, 2:4].copy()
-        if self._touching:
+        if self._touched:
             self._separate(new, out[self.n:, 0:2])
             new_vel = (new - pos) / dt
         return new, new_vel

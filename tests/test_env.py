@@ -125,6 +125,26 @@ def test_2d_bodies_cannot_drive_through_obstacles_or_each_other():
     np.testing.assert_allclose(base.pos[:, 0], [-0.15, 0.15], atol=1e-6)
 
 
+def test_2d_robot_wedged_in_a_gap_is_not_squeezed_into_the_wall():
+    """One robot sits in a 0.5 m gap, another drives into it slightly off axis:
+    the push presses the first against the wall balls and shoves it out of the
+    gap (it is a free body), and no pair may overlap after any step (a
+    pair-by-pair push would leave the first robot inside the wall, and robots
+    could squeeze through each other)."""
+    env = nav2d_v0.parallel_env(scenario="narrow_passage", gap=0.5, max_cycles=100)
+    env.reset(seed=0)
+    base = env.unwrapped
+    base.pos[:] = [[0.0, 0.0], [0.8, 0.05]]
+    touched = 0
+    for _ in range(60):
+        _, _, _, _, infos = env.step({"agent_0": np.zeros(2, np.float32),
+                                      "agent_1": np.array([-3.0, 0.0], np.float32)})
+        assert base.step_arrays["clearance_agents"].min() > -1e-6
+        assert base.step_arrays["clearance_obstacles"].min() > -1e-6
+        touched += infos["agent_1"]["tras"]["collided"]
+    assert touched > 5
+    assert base.pos[0, 0] < -0.2  # pushed out of the gap
+
 def test_isolated_agents_reaching_targets_succeed():
     """The success flag can be true: nominal agents that never meet all arrive."""
     env = nav2d_v0.parallel_env(scenario="random_swap", n_agents=1)
