@@ -377,6 +377,10 @@ def _write_curve(curve: list[dict], csv_path: Path, png_path: Path | None, title
                title="held-out validation seeds")
         a2.legend(loc="best", fontsize=8)
         a2.grid(alpha=0.3)
+    from matplotlib.ticker import FuncFormatter
+
+    for ax in (a1, a2):  # timesteps in millions: raw counts overlap
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x / 1e6:g} M"))
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(png_path, dpi=110)
