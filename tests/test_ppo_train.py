@@ -20,9 +20,10 @@ def test_tiny_training_run_end_to_end(tmp_path):
                 "--seed", "1", "--out", str(tmp_path), "--n-envs", "2", "--n-steps", "200",
                 "--batch-size", "300", "--n-epochs", "1", "--embed-dim", "16", "--net-arch", "16",
                 "--eval-every", "1200", "--eval-seeds", "900", "--env-kw", "max_cycles=100",
-                "--no-progress"])
+                "--frame", "target", "--no-progress"])
     name = "ppo_random_swap_2d_n3"
-    for suffix in (".zip", "_final.zip", "_best.zip", ".json", "_curve.csv", "_curve.png"):
+    for suffix in (".zip", "_final.zip", "_best.zip", ".json", "_best.json", "_final.json",
+                   "_curve.csv", "_curve.png"):
         assert (tmp_path / f"{name}{suffix}").exists(), suffix
     cfg = json.loads((tmp_path / f"{name}.json").read_text())
     assert cfg["timesteps_done"] >= 2400 and cfg["seed"] == 1
@@ -36,7 +37,9 @@ def test_tiny_training_run_end_to_end(tmp_path):
 
     env = nav2d_v0.parallel_env(scenario="random_swap", n_agents=3, max_cycles=30)
     pol = make_policy("ppo", env, path=tmp_path / f"{name}.zip")
-    assert pol.action_repeat == cfg["action_repeat"]
+    assert pol.action_repeat == cfg["action_repeat"] and pol.frame == "target"
+    best = make_policy("ppo", env, path=tmp_path / f"{name}_best.zip")  # its config is beside it
+    assert (best.action_repeat, best.frame) == (cfg["action_repeat"], cfg["frame"]) == (5, "target")
     obs, infos = env.reset(seed=5)
     pol.reset(obs, infos)
     while env.agents:

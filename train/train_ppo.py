@@ -249,6 +249,13 @@ def train(cfg: dict, progress: bool = True) -> dict:
     venv = VecMonitor(ParallelEnvVec(lambda: make_env(cfg), n_envs=cfg["n_envs"], seed=cfg["seed"],
                                      action_repeat=cfg["action_repeat"], frame=cfg.get("frame", "world")))
     model = build_model(cfg, venv, layout)
+    # The config beside the intermediate checkpoints too, so that a `_best.zip`
+    # loaded while the run goes on (or after it was stopped) acts as trained:
+    # PPOPolicy reads the frame and the action repeat from it.
+    run_cfg = {k: v for k, v in cfg.items() if k != "_cli"}
+    run_cfg["env_kwargs"] = env_kwargs(cfg)
+    for stem in (f"{name}_best", f"{name}_final"):
+        (out / f"{stem}.json").write_text(json.dumps(run_cfg, indent=2, default=str))
 
     curve: list[dict] = []
     stopped_early: dict = {}
