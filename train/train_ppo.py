@@ -20,7 +20,14 @@ most of it and is meant to learn to give way. ``--proximity-weight`` (w) and
 
 Writes to ``--out``: ``<name>.zip`` (the kept model: best held-out evaluation by
 default), ``<name>_final.zip``, ``<name>.json`` (config, versions, wall time,
-timesteps, final evaluation), ``<name>_curve.csv`` and ``<name>_curve.png``.
+timesteps, final evaluation), ``<name>_curve.csv`` and ``<name>_curve.png``;
+``<name>_best.zip`` is updated at every new best evaluation during the run, and
+``<name>_best.json`` / ``<name>_final.json`` (the config, written at the start)
+let those checkpoints load with their frame and action repeat.
+
+``--frame target`` trains in each agent's target-aligned frame
+(``policies.ppo.frames``); ``--init-from ZIP`` starts from a saved model's
+weights, for a curriculum stage (same network; optimiser and counts fresh).
 """
 
 from __future__ import annotations
