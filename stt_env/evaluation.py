@@ -100,7 +100,7 @@ def tube_certificate(times, positions, obstacle_pos, obstacle_radius, body_radiu
     intersect), so memory stays O(n) per step; the reported minimum gaps are
     exact when below that radius and ``inf`` otherwise.
     """
-    from .spatial import neighbours_within
+    from .spatial import pairs_within
 
     T, n = centres.shape[0], centres.shape[1]
     t, y = times[:T], positions[:T]
@@ -119,16 +119,12 @@ def tube_certificate(times, positions, obstacle_pos, obstacle_radius, body_radiu
     for k in range(T):
         c = np.ascontiguousarray(centres[k])
         if n > 1:
-            off, idx, dist = neighbours_within(c, c, 3 * r_big, 3 * r_big)
-            rows = np.repeat(np.arange(n), np.diff(off))
-            pair = idx > rows
-            if pair.any():
-                tube_gap = min(tube_gap, float((dist[pair] - radii[k, rows[pair]]
-                                                - radii[k, idx[pair]]).min()))
+            rows, idx, dist = pairs_within(c, c, 3 * r_big, unique=True)
+            if idx.size:
+                tube_gap = min(tube_gap, float((dist - radii[k, rows] - radii[k, idx]).min()))
         if obstacle_pos.shape[1]:
             o = np.ascontiguousarray(obstacle_pos[k])
-            off, idx, dist = neighbours_within(c, o, 2 * r_big + o_big, 2 * r_big + o_big)
-            rows = np.repeat(np.arange(n), np.diff(off))
+            rows, idx, dist = pairs_within(c, o, 2 * r_big + o_big)
             if idx.size:
                 obs_gap = min(obs_gap, float((dist - obstacle_radius[idx] - radii[k, rows]).min()))
     checks = {

@@ -130,6 +130,18 @@ def neighbours_within(queries, points, radius, cell):
     return offsets, index, dist
 
 
+def pairs_within(queries, points, radius, unique=False):
+    """The pairs of :func:`neighbours_within` as flat arrays ``(rows, index, dist)``;
+    ``unique=True`` (``points`` are the ``queries``) keeps each unordered pair once
+    (``index > row``)."""
+    offsets, index, dist = neighbours_within(queries, points, radius, radius)
+    rows = np.repeat(np.arange(queries.shape[0]), np.diff(offsets))
+    if unique:
+        keep = index > rows
+        rows, index, dist = rows[keep], index[keep], dist[keep]
+    return rows, index, dist
+
+
 @njit(cache=True, inline="always")  # called once per row: a call would cost more than a short sort
 def sort_row(key, index, lo, hi):
     """Insertion sort of ``key[lo:hi]`` (ties by ``index``), moving ``index`` along:

@@ -20,10 +20,11 @@ import numpy as np
 import pymunk
 import pymunk.batch as batch
 
-from .spatial import neighbours_within
+from .spatial import pairs_within
 from .task import Task
 
 AGENT, OBSTACLE, WALL = 1, 2, 3
+
 
 
 class ContactLog:
@@ -112,8 +113,7 @@ class Pymunk2DWorld:
     # pymunk calls these while two shapes touch (every sub-step of the contact)
     def _on_agent_agent(self, arbiter, space, data):
         a, b = arbiter.shapes
-        pair = (min(a.index, b.index), max(a.index, b.index))
-        self.contacts.agent_agent.add(pair)
+        self.contacts.agent_agent.add((min(a.index, b.index), max(a.index, b.index)))
         self._touched = True
 
     def _on_agent_obstacle(self, arbiter, space, data):
@@ -145,15 +145,10 @@ class Pymunk2DWorld:
         rho_max = float(rho.max())
         pairs: list[tuple[int, int, float, bool]] = []  # (i, j, contact distance, j is an agent)
         if self.n > 1:
-            reach = 2.0 * rho_max + margin
-            offsets, index, _ = neighbours_within(pos, pos, reach, reach)
-            rows = np.repeat(np.arange(self.n), np.diff(offsets))
-            keep = index > rows
-            pairs += [(i, j, rho[i] + rho[j], True) for i, j in zip(rows[keep].tolist(), index[keep].tolist())]
+            rows, index, _ = pairs_within(pos, pos, 2.0 * rho_max + margin, unique=True)
+            pairs += [(i, j, rho[i] + rho[j], True) for i, j in zip(rows.tolist(), index.tolist())]
         if self.m:
-            reach = rho_max + float(r_obs.max()) + margin
-            offsets, index, _ = neighbours_within(pos, obstacle_pos, reach, reach)
-            rows = np.repeat(np.arange(self.n), np.diff(offsets))
+            rows, index, _ = pairs_within(pos, obstacle_pos, rho_max + float(r_obs.max()) + margin)
             pairs += [(i, j, rho[i] + r_obs[j], False) for i, j in zip(rows.tolist(), index.tolist())]
         lo = hi = None
         if self.bounds is not None:
@@ -249,15 +244,13 @@ class PointMass3DWorld:
         # Geometric contacts through the grid: only pairs closer than the largest
         # possible contact distance are examined.
         if self.n > 1:
-            offsets, index, dist = neighbours_within(new, new, self._reach_aa, self._reach_aa)
-            rows = np.repeat(np.arange(self.n), np.diff(offsets))
-            hit = (index > rows) & (dist < self.body_radius[rows] + self.body_radius[index])
+            rows, index, dist = pairs_within(new, new, self._reach_aa, unique=True)
+            hit = dist < self.body_radius[rows] + self.body_radius[index]
             for i, j in zip(rows[hit].tolist(), index[hit].tolist()):
                 self.contacts.agent_agent.add((i, j))
         if self.m:
             obs_new = np.ascontiguousarray(obstacle_pos + dt * obstacle_vel)
-            offsets, index, dist = neighbours_within(new, obs_new, self._reach_ao, self._reach_ao)
-            rows = np.repeat(np.arange(self.n), np.diff(offsets))
+            rows, index, dist = pairs_within(new, obs_new, self._reach_ao)
             hit = dist < self.body_radius[rows] + self.obstacle_radius[index]
             for i, j in zip(rows[hit].tolist(), index[hit].tolist()):
                 self.contacts.agent_obstacle.add((i, j))

@@ -20,6 +20,8 @@ turned back with ``R.T``.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 FRAMES = ("world", "target")
@@ -48,27 +50,25 @@ def target_rotations(layout, obs: np.ndarray) -> np.ndarray:
     return R
 
 
-def _vector_slices(layout) -> list[tuple[int, int]]:
-    """``(start, count)`` of every d-vector in the flat observation."""
+@lru_cache(maxsize=None)
+def _vector_index(layout) -> np.ndarray:
+    """``(n_vectors, d)`` flat indices of every d-vector of the observation:
+    own pos, vel, target_offset, then each token's rel_pos and rel_vel."""
     d = layout.dim
-    out = [(0, 1), (d, 1), (2 * d, 1)]  # pos, vel, target_offset
+    starts = [0, d, 2 * d]
     for off, count in ((layout.nbr_offset, layout.n_neighbors), (layout.obs_offset, layout.n_obstacles)):
         for k in range(count):
             base = off + k * layout.token_size
-            out += [(base, 1), (base + d, 1)]  # rel_pos, rel_vel
-    return out
+            starts += [base, base + d]
+    return np.array(starts)[:, None] + np.arange(d)[None, :]
 
 
 def to_frame(layout, obs: np.ndarray, R: np.ndarray) -> np.ndarray:
     """Observations ``(B, size)`` expressed in the frames ``R`` ``(B, d, d)`` (a new array)."""
     obs = np.asarray(obs)
-    flat = np.atleast_2d(obs)
-    d = layout.dim
-    starts = np.array([s for s, _ in _vector_slices(layout)])
-    idx = starts[:, None] + np.arange(d)[None, :]  # (n_vectors, d)
-    out = flat.astype(np.float64, copy=True)
-    vecs = out[:, idx]  # (B, n_vectors, d)
-    out[:, idx] = np.einsum("bij,bvj->bvi", R, vecs)
+    idx = _vector_index(layout)
+    out = np.atleast_2d(obs).astype(np.float64, copy=True)
+    out[:, idx] = np.einsum("bij,bvj->bvi", R, out[:, idx])
     return out.astype(obs.dtype).reshape(obs.shape)
 
 

@@ -121,12 +121,12 @@ class ParallelEnvVec(VecEnv):
         self._obs[rows] = self._local(first, rows)
         return [dict(infos.get(a, {})) for a in self.possible_agents]
 
-    def _local(self, obs: np.ndarray, rows: slice | int) -> np.ndarray:
-        """Env observations of ``rows`` in their frames (unchanged in the world frame)."""
+    def _local(self, obs: np.ndarray, rows: slice) -> np.ndarray:
+        """Env observations ``(n_agents, size)`` of ``rows`` in their frames
+        (unchanged in the world frame)."""
         if self.frame == "world":
             return obs
-        R = self._R[rows]
-        return to_frame(self.layout, obs, R if R.ndim == 3 else R[None])
+        return to_frame(self.layout, obs, self._R[rows])
 
     def reset(self):
         for e in range(self.n_envs):
@@ -176,15 +176,16 @@ class ParallelEnvVec(VecEnv):
             rewards[rows] = acc
             over = any(term.values()) or any(trunc.values()) or not env.agents
             for k, a in enumerate(self.possible_agents):
-                i = e * n + k
-                infos[i] = last_info.get(a, {})
-                if not over:
-                    self._obs[i] = self._local(last_obs[a], i)
+                infos[e * n + k] = last_info.get(a, {})
+            # one frame transform per env copy: every agent's last observation
+            local = self._local(np.stack([last_obs[a] for a in self.possible_agents]), rows)
+            if not over:
+                self._obs[rows] = local
             if over:
                 for k, a in enumerate(self.possible_agents):
                     i = e * n + k
                     info = dict(infos[i])
-                    info["terminal_observation"] = np.array(self._local(last_obs[a], i))
+                    info["terminal_observation"] = local[k].copy()
                     # Time limit, or interrupted by another agent's termination: bootstrap.
                     info["TimeLimit.truncated"] = not bool(term.get(a, False))
                     infos[i] = info
