@@ -70,6 +70,7 @@ class Pymunk2DWorld:
         self.space.collision_persistence = 0
         self.contacts = ContactLog(self.n)
         self.agent_bodies: list[pymunk.Body] = []
+        obstacle_bodies: list[pymunk.Body] = []
         for k in range(self.n):
             rho = float(task.body_radius[k])
             mass = 1.0
@@ -87,6 +88,7 @@ class Pymunk2DWorld:
             shape.elasticity, shape.friction = 0.0, 0.0
             shape.index = j
             self.space.add(body, shape)
+            obstacle_bodies.append(body)
         if task.walls:
             (x0, y0), (x1, y1) = task.bounds
             corners = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
@@ -98,17 +100,33 @@ class Pymunk2DWorld:
         self.space.on_collision(AGENT, AGENT, pre_solve=self._on_agent_agent)
         self.space.on_collision(AGENT, OBSTACLE, pre_solve=self._on_agent_obstacle)
         self.space.on_collision(AGENT, WALL, pre_solve=self._on_agent_wall)
-        # Batch buffers: records are [x, y, vx, vy] per body in insertion order
-        # (agents first, then obstacles; walls live on the static body).
+        # Batch buffers: one record [x, y, vx, vy] per body in pymunk's native
+        # iteration order, which is agents, then obstacles, then the static body
+        # once the walls hang on it. set_space_bodies writes a record to *every*
+        # body it iterates, so the buffer must hold one for the static body too:
+        # sized n + m, it read past its end and moved the walls to whatever lay
+        # there. The static body's record keeps its own (fixed) state.
         self._fields = batch.BodyFields.POSITION | batch.BodyFields.VELOCITY
-        self._records = np.zeros((self.n + self.m, 4))
+        order = self._body_order()
+        expected = [b.id for b in self.agent_bodies + obstacle_bodies]
+        if order[: self.n + self.m] != expected:
+            raise RuntimeError("pymunk iterates bodies in an unexpected order; "
+                               "the batch records would not match the bodies")
+        self._records = np.zeros((len(order), 4))
+        self._get_buf = batch.Buffer()
+        batch.get_space_bodies(self.space, self._fields, self._get_buf)
+        self._fixed_records = np.frombuffer(self._get_buf.float_buf()).reshape(-1, 4)[self.n + self.m:].copy()
         self._set_buf = batch.Buffer()
         self._set_buf.set_float_buf(self._records)
-        self._get_buf = batch.Buffer()
         self.body_radius = task.body_radius.astype(np.float64)
         self.obstacle_radius = task.obstacles.radius.astype(np.float64)
         self.bounds = np.asarray(task.bounds, np.float64) if task.walls else None
         self._touched = False  # a contact was reported in the current sub-step
+
+    def _body_order(self) -> list[int]:
+        ids = batch.Buffer()
+        batch.get_space_bodies(self.space, batch.BodyFields.BODY_ID, ids)
+        return np.frombuffer(ids.int_buf(), dtype=np.uintp).tolist()
 
     # pymunk calls these while two shapes touch (every sub-step of the contact)
     def _on_agent_agent(self, arbiter, space, data):
@@ -177,15 +195,16 @@ class Pymunk2DWorld:
                 break
 
     def reset(self, pos: np.ndarray, obstacle_pos: np.ndarray, obstacle_vel: np.ndarray) -> None:
-        self._records[:] = 0.0
+        self._records[: self.n + self.m] = 0.0
+        self._records[self.n + self.m:] = self._fixed_records
         self._write(pos, np.zeros_like(pos), obstacle_pos, obstacle_vel)
 
     def _write(self, pos, vel, obstacle_pos, obstacle_vel) -> None:
         rec = self._records
         rec[: self.n, 0:2] = pos
         rec[: self.n, 2:4] = vel
-        rec[self.n :, 0:2] = obstacle_pos
-        rec[self.n :, 2:4] = obstacle_vel
+        rec[self.n : self.n + self.m, 0:2] = obstacle_pos
+        rec[self.n : self.n + self.m, 2:4] = obstacle_vel
         batch.set_space_bodies(self.space, self._fields, self._set_buf)
 
     def move(self, pos, vel, obstacle_pos, obstacle_vel, dt: float):
@@ -208,7 +227,7 @@ class Pymunk2DWorld:
         out = np.frombuffer(self._get_buf.float_buf(), dtype=np.float64).reshape(-1, 4)
         new, new_vel = out[: self.n, 0:2].copy(), out[: self.n, 2:4].copy()
         if self._touched:
-            self._separate(new, out[self.n:, 0:2])
+            self._separate(new, out[self.n : self.n + self.m, 0:2])
             new_vel = (new - pos) / dt
         return new, new_vel
 

@@ -99,6 +99,28 @@ def test_agent_driven_into_obstacle_is_reported(mod):
     assert base.monitor.summary()["min_clearance_obstacles"] <= 1e-3
 
 
+def test_2d_walls_stay_put_and_every_body_has_its_batch_record():
+    """pymunk's batch setter writes a record to every body it iterates, the
+    static body holding the walls included: with records for agents and
+    obstacles only it read past the buffer and moved the walls to whatever
+    memory followed (a CI run failed on garbage obstacle positions)."""
+    from pymunk import batch
+
+    env = nav2d_v0.parallel_env(scenario="arena", dynamics="randomized", disturbance=0.3)
+    env.reset(seed=3)
+    world = env.unwrapped.world
+    probe = batch.Buffer()
+    batch.get_space_bodies(world.space, batch.BodyFields.POSITION, probe)
+    assert len(probe.float_buf()) // 16 == world._records.shape[0] > world.n + world.m
+    rng = np.random.default_rng(0)
+    static = world.space.static_body
+    for _ in range(100):
+        env.step(_random_actions(env, rng))
+        assert tuple(static.position) == (0.0, 0.0) and tuple(static.velocity) == (0.0, 0.0)
+    lo, hi = np.asarray(env.unwrapped.task.bounds, float)
+    assert np.all(env.unwrapped.pos >= lo - 1e-9) and np.all(env.unwrapped.pos <= hi + 1e-9)
+
+
 def test_2d_bodies_cannot_drive_through_obstacles_or_each_other():
     """The 2D world resolves contacts: a robot driven at full speed into the
     narrow_passage wall stops at it (and slides along it), two robots driven
