@@ -94,8 +94,16 @@ def _arena(rng, obstacle_radius=0.18, obstacle_speed=0.12):
 
 
 def _narrow_passage(rng, gap=None, half_length=4.0, wall_radius=0.3, wall_extent=5.0,
-                    social_range=None, lateral_jitter=0.0, gap_range=None):
+                    social_range=None, lateral_jitter=0.0, gap_range=None, wall_columns=1):
     """2 robots swap through a gap in a wall of static balls that fits one tube.
+
+    ``wall_columns=k`` builds the wall from k columns of balls ``wall_radius``
+    apart (each ball overlaps its neighbours by half, so the channel's sides
+    are nearly flat; touching balls would leave dips wide enough to pass in),
+    and the gap becomes a channel ``wall_radius * (k + 1)`` long. With one
+    column the pinch is a point, and two robots slip past each other staggered
+    even through a gap narrower than their two bodies; in a long channel that
+    narrow one of them has to wait outside.
 
     ``social_range=(lo, hi)`` draws each robot's social index uniformly from it
     at every reset (the default is the paper's fixed pair 0.1 / 0.9), so which
@@ -127,6 +135,9 @@ def _narrow_passage(rng, gap=None, half_length=4.0, wall_radius=0.3, wall_extent
         if not 0.0 < lo <= hi:
             raise ValueError(f"gap_range must satisfy 0 < lo <= hi, got {gap_range}")
         gap, narrowest = float(rng.uniform(lo, hi)), lo
+    if int(wall_columns) != wall_columns or wall_columns < 1:
+        raise ValueError(f"wall_columns must be a positive integer, got {wall_columns}")
+    columns = wall_radius * (np.arange(int(wall_columns)) - (wall_columns - 1) / 2.0)
     per_side = 0
     while narrowest / 2 + wall_radius * (1 + 2 * per_side) <= wall_extent:
         per_side += 1
@@ -134,7 +145,7 @@ def _narrow_passage(rng, gap=None, half_length=4.0, wall_radius=0.3, wall_extent
     for k in range(per_side):
         y = gap / 2 + wall_radius * (1 + 2 * k)
         ys += [y, -y]
-    specs = [dict(kind="static", position=(0.0, yy), radius=wall_radius) for yy in ys]
+    specs = [dict(kind="static", position=(float(xx), yy), radius=wall_radius) for xx in columns for yy in ys]
     return dict(
         dim=2, start=start, target=target, ball_radius=0.6,
         t_c=16.0, social=social, body_radius=0.15, order=1, action_bound=3.0,

@@ -393,6 +393,32 @@ def test_narrow_passage_gap_range_redraws_the_gap_with_a_fixed_obstacle_count():
             scenarios.make("narrow_passage", **bad)
 
 
+def test_narrow_passage_wall_columns_make_a_channel_two_robots_cannot_pass_in():
+    one = scenarios.make("narrow_passage", gap=0.5)
+    five = scenarios.make("narrow_passage", gap=0.5, wall_columns=5)
+    pos1, pos5 = one.obstacles.state(0.0)[0], five.obstacles.state(0.0)[0]
+    assert five.obstacles.m == 5 * one.obstacles.m
+    xs = np.unique(np.round(pos5[:, 0], 9))
+    assert np.allclose(xs, [-0.6, -0.3, 0.0, 0.3, 0.6])  # half-overlapping columns, centred
+    assert np.allclose(np.sort(pos5[pos5[:, 0] == 0.0, 1]), np.sort(pos1[:, 1]))  # same gap in each column
+    rho = float(five.body_radius[0])
+    ys = np.linspace(-1.0, 1.0, 4001)
+    spans = []
+    for x in np.linspace(-0.6, 0.6, 49):  # where a robot centre may be, across the channel
+        gaps = np.hypot(pos5[:, 0, None] - x, pos5[:, 1, None] - ys[None]) - 0.3 - rho
+        free = ys[gaps.min(axis=0) > 0.0]
+        assert free.size and free.min() < 0.0 < free.max()  # the axis is free all along
+        spans.append(np.ptp(free))
+    # two robots side by side need centres 2 * rho apart: nowhere in the channel
+    assert max(spans) < 2 * rho
+    # a single column's pinch is a point: beside it there is room to pass staggered
+    gaps = np.hypot(pos1[:, 0, None] - 0.3, pos1[:, 1, None] - ys[None]) - 0.3 - rho
+    assert np.ptp(ys[gaps.min(axis=0) > 0.0]) > 2 * rho
+    for bad in (0, 2.5, -1):
+        with pytest.raises(ValueError, match="wall_columns"):
+            scenarios.make("narrow_passage", wall_columns=bad)
+
+
 def test_overlapping_targets_raise():
     from stt_env.obstacles import ObstacleSet
     from stt_env.task import validate_task
