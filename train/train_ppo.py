@@ -212,6 +212,7 @@ def build_model(cfg: dict, venv, layout):
     """The PPO model of config ``cfg`` on ``venv``: the shared attention network,
     from scratch or, with ``cfg["init_from"]``, with the weights of a saved model."""
     from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import Logger
 
     from policies.ppo import SocialAttentionExtractor, extractor_kwargs
 
@@ -225,6 +226,9 @@ def build_model(cfg: dict, venv, layout):
                 n_epochs=cfg["n_epochs"], learning_rate=cfg["lr"], gamma=cfg["gamma"],
                 gae_lambda=cfg["gae_lambda"], clip_range=cfg["clip_range"], ent_coef=cfg["ent_coef"],
                 policy_kwargs=policy_kwargs, seed=cfg["seed"], device=cfg["device"], verbose=0)
+    # Our own curve and eval records are the log; SB3's default logger would
+    # create an empty /tmp/SB3-<date> folder at every learn() call.
+    model.set_logger(Logger(folder=None, output_formats=[]))
     if cfg.get("init_from"):
         # Only the network's weights carry over (a later curriculum stage); the
         # optimiser, the schedule and the timestep count start afresh.
