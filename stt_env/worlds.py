@@ -16,14 +16,60 @@ Worlds never import rendering, sensing or policies.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pymunk
 import pymunk.batch as batch
+from numba import njit
 
 from .spatial import pairs_within
 from .task import Task
 
 AGENT, OBSTACLE, WALL = 1, 2, 3
+
+
+@njit(cache=True)
+def _separate_sweeps(pos, obstacle_pos, pi, pj, contact, agent_pair, lo, hi, clip, sweeps, tol):
+    """Gauss-Seidel position projection of :meth:`Pymunk2DWorld._separate`, in
+    place: per sweep every pair ``(pi[k], pj[k])`` (an agent pair if
+    ``agent_pair[k]``, else agent ``pi[k]`` and obstacle ``pj[k]``) is pushed
+    apart to ``contact[k]``, then positions are clipped to ``[lo, hi]`` if
+    ``clip``; stops when no correction exceeds ``tol``. Returns the sweeps run."""
+    for sweep in range(sweeps):
+        worst = 0.0
+        for k in range(pi.shape[0]):
+            i, j = pi[k], pj[k]
+            if agent_pair[k]:
+                dx, dy = pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1]
+            else:
+                dx, dy = pos[i, 0] - obstacle_pos[j, 0], pos[i, 1] - obstacle_pos[j, 1]
+            dist = math.hypot(dx, dy)
+            overlap = contact[k] - dist
+            if overlap <= tol:
+                continue
+            if dist > 1e-12:
+                nx, ny = dx / dist, dy / dist
+            else:
+                nx, ny = 1.0, 0.0
+            if agent_pair[k]:
+                pos[i, 0] += 0.5 * overlap * nx
+                pos[i, 1] += 0.5 * overlap * ny
+                pos[j, 0] -= 0.5 * overlap * nx
+                pos[j, 1] -= 0.5 * overlap * ny
+            else:
+                pos[i, 0] += overlap * nx
+                pos[i, 1] += overlap * ny
+            worst = max(worst, overlap)
+        if clip:
+            for i in range(pos.shape[0]):
+                for a in range(2):
+                    v = min(max(pos[i, a], lo[i, a]), hi[i, a])
+                    worst = max(worst, abs(v - pos[i, a]))
+                    pos[i, a] = v
+        if worst <= tol:
+            return sweep + 1
+    return sweeps
 
 
 
@@ -158,41 +204,29 @@ class Pymunk2DWorld:
         last: a robot wedged between another robot and a wall ends outside the
         wall, and two robots cannot pass each other in a gap narrower than
         their two bodies. The tangential part of the motion is kept, so agents
-        slide along what they touch."""
+        slide along what they touch. The sweeps run compiled
+        (:func:`_separate_sweeps`): a robot pushing into a channel of
+        overlapping wall balls is in contact every sub-step."""
         rho, r_obs = self.body_radius, self.obstacle_radius
         rho_max = float(rho.max())
-        pairs: list[tuple[int, int, float, bool]] = []  # (i, j, contact distance, j is an agent)
+        pi, pj = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+        contact, agent_pair = [np.zeros(0)], [np.zeros(0, np.bool_)]
         if self.n > 1:
             rows, index, _ = pairs_within(pos, pos, 2.0 * rho_max + margin, unique=True)
-            pairs += [(i, j, rho[i] + rho[j], True) for i, j in zip(rows.tolist(), index.tolist())]
+            pi.append(rows), pj.append(index), contact.append(rho[rows] + rho[index])
+            agent_pair.append(np.ones(rows.size, np.bool_))
         if self.m:
             rows, index, _ = pairs_within(pos, obstacle_pos, rho_max + float(r_obs.max()) + margin)
-            pairs += [(i, j, rho[i] + r_obs[j], False) for i, j in zip(rows.tolist(), index.tolist())]
-        lo = hi = None
-        if self.bounds is not None:
+            pi.append(rows), pj.append(index), contact.append(rho[rows] + r_obs[index])
+            agent_pair.append(np.zeros(rows.size, np.bool_))
+        clip = self.bounds is not None
+        if clip:
             lo, hi = self.bounds[0] + rho[:, None], self.bounds[1] - rho[:, None]
-        for _ in range(sweeps):
-            worst = 0.0
-            for i, j, contact, agent in pairs:
-                other = pos[j] if agent else obstacle_pos[j]
-                delta = pos[i] - other
-                dist = float(np.hypot(delta[0], delta[1]))
-                overlap = contact - dist
-                if overlap <= tol:
-                    continue
-                normal = delta / dist if dist > 1e-12 else np.array([1.0, 0.0])
-                if agent:
-                    pos[i] += 0.5 * overlap * normal
-                    pos[j] -= 0.5 * overlap * normal
-                else:
-                    pos[i] += overlap * normal
-                worst = max(worst, overlap)
-            if lo is not None:
-                clipped = np.clip(pos, lo, hi)
-                worst = max(worst, float(np.abs(clipped - pos).max()))
-                pos[:] = clipped
-            if worst <= tol:
-                break
+        else:
+            lo = hi = np.zeros((0, 2))
+        _separate_sweeps(pos, np.ascontiguousarray(obstacle_pos), np.concatenate(pi).astype(np.int64),
+                         np.concatenate(pj).astype(np.int64), np.concatenate(contact),
+                         np.concatenate(agent_pair), lo, hi, clip, int(sweeps), float(tol))
 
     def reset(self, pos: np.ndarray, obstacle_pos: np.ndarray, obstacle_vel: np.ndarray) -> None:
         self._records[: self.n + self.m] = 0.0
