@@ -102,3 +102,35 @@ def test_scenario_kwargs_pass_a_count_only_where_it_is_taken():
         scenario_kwargs("narrow_passage", 2)
     cfg = config_from_args(build_parser().parse_args(["--scenario", "narrow_passage"]))
     assert cfg["name"] == "ppo_narrow_passage_2d" and cfg["n_agents"] is None
+
+
+def test_sigterm_stops_the_run_and_keeps_model_curve_and_record(tmp_path):
+    """A long run stopped by SIGTERM (or Ctrl-C) ends after the current step and
+    still writes the final model, the curve and the record."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    cmd = [sys.executable, "-m", "train.train_ppo", "--scenario", "random_swap", "--n-agents", "2",
+           "--timesteps", "10000000", "--seed", "0", "--out", str(tmp_path), "--n-envs", "1",
+           "--n-steps", "64", "--batch-size", "64", "--n-epochs", "1", "--embed-dim", "8",
+           "--net-arch", "8", "--eval-every", "0", "--env-kw", "max_cycles=50", "--no-progress"]
+    proc = subprocess.Popen(cmd, cwd=os.path.dirname(os.path.dirname(__file__)),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    curve = tmp_path / "ppo_random_swap_2d_n2_curve.csv"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if curve.exists() and len(curve.read_text().splitlines()) >= 3:  # learning for a while
+            break
+        time.sleep(0.2)
+    assert proc.poll() is None, proc.stdout.read().decode()[-2000:]
+    proc.send_signal(signal.SIGTERM)
+    out, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 0, out.decode()[-2000:]
+    rec = json.loads((tmp_path / "ppo_random_swap_2d_n2.json").read_text())
+    assert rec["stopped_by"] == "SIGTERM"
+    assert 0 < rec["stopped_early_at"] == rec["timesteps_done"] < 10_000_000
+    for suffix in (".zip", "_final.zip", "_curve.png"):
+        assert (tmp_path / f"ppo_random_swap_2d_n2{suffix}").exists(), suffix

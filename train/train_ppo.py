@@ -28,15 +28,22 @@ let those checkpoints load with their frame and action repeat.
 ``--frame target`` trains in each agent's target-aligned frame
 (``policies.ppo.frames``); ``--init-from ZIP`` starts from a saved model's
 weights, for a curriculum stage (same network; optimiser and counts fresh).
+
+A run ends at ``--timesteps``, at ``--max-wall-minutes``, or on Ctrl-C /
+SIGTERM: all three write the outputs above (``stopped_early_at`` and
+``stopped_by`` in the record say which); a second signal kills the run.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
 import platform
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -208,6 +215,31 @@ def _score(ev: dict, giveway_weight: float = 0.0) -> float:
     return ev["success"] + ev["collision_free"] + ev["reached_by_tc"] + giveway_weight * (g if np.isfinite(g) else 0.0)
 
 
+@contextlib.contextmanager
+def _stop_on_signal():
+    """While learning, SIGINT (Ctrl-C) and SIGTERM ask the run to stop after the
+    current step instead of killing it: the final model, the curve and the
+    record are still written (``stopped_by`` names the signal). Yields a list
+    that receives the signal's name; a second signal kills as usual."""
+    got: list[str] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield got  # signal handlers can only be installed from the main thread
+        return
+
+    def handler(signum, frame):
+        if got:
+            signal.signal(signum, signal.SIG_DFL)
+            signal.raise_signal(signum)
+        got.append(signal.Signals(signum).name)
+
+    old = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield got
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+
+
 def build_model(cfg: dict, venv, layout):
     """The PPO model of config ``cfg`` on ``venv``: the shared attention network,
     from scratch or, with ``cfg["init_from"]``, with the weights of a saved model."""
@@ -270,6 +302,7 @@ def train(cfg: dict, progress: bool = True) -> dict:
 
     curve: list[dict] = []
     stopped_early: dict = {}
+    stop_flag: list = []  # holds the signal list of _stop_on_signal while learning
     best = {"score": -np.inf, "timesteps": 0}
     t_start = time.perf_counter()
     seeds = list(cfg["eval_seeds"])
@@ -306,9 +339,9 @@ def train(cfg: dict, progress: bool = True) -> dict:
                 self.bar.update(self.training_env.num_envs)
             limit = cfg.get("max_wall_minutes")
             if limit is not None and time.perf_counter() - t_start > 60.0 * float(limit):
-                stopped_early["at"] = int(self.num_timesteps)
+                stopped_early.update(at=int(self.num_timesteps), by="max_wall_minutes")
                 return False
-            return True
+            return not (stop_flag and stop_flag[0])
 
         def _on_rollout_end(self) -> None:
             n = self.num_timesteps
@@ -328,7 +361,11 @@ def train(cfg: dict, progress: bool = True) -> dict:
             if self.bar is not None:
                 self.bar.close()
 
-    model.learn(total_timesteps=cfg["timesteps"], callback=Periodic(), progress_bar=False)
+    with _stop_on_signal() as signalled:
+        stop_flag.append(signalled)
+        model.learn(total_timesteps=cfg["timesteps"], callback=Periodic(), progress_bar=False)
+    if signalled:
+        stopped_early.update(at=int(model.num_timesteps), by=signalled[0])
     wall = time.perf_counter() - t_start
     model.save(out / f"{name}_final.zip")
     final_eval = evaluate(model, cfg, seeds, env=probe) if seeds else {}
@@ -347,6 +384,7 @@ def train(cfg: dict, progress: bool = True) -> dict:
         "env_steps_done": int(model.num_timesteps) * cfg["action_repeat"],
         "wall_seconds": round(wall, 1),
         "stopped_early_at": stopped_early.get("at"),
+        "stopped_by": stopped_early.get("by"),
         "kept": cfg["keep"] if seeds else "final",
         "kept_timesteps": best["timesteps"] if cfg["keep"] == "best" and seeds else int(model.num_timesteps),
         "best_eval": best.get("eval"),
