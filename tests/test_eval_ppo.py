@@ -45,6 +45,14 @@ def test_arrival_order_counts_egoist_first_pairs():
     # equal social indices make no pair; a tie in time counts one half
     assert arrival_order([0.3, 0.3], [1.0, 2.0]) == (0.0, 0)
     assert arrival_order([0.2, 0.8], [2.0, 2.0]) == (0.5, 1)
+    # unarrived last: the egoist alone got through (concordant), the altruist
+    # alone got through (discordant), nobody did (no pair)
+    assert arrival_order([0.1, 0.9], [3.0, math.inf], unarrived_last=True) == (1.0, 1)
+    assert arrival_order([0.1, 0.9], [math.inf, 3.0], unarrived_last=True) == (0.0, 1)
+    assert arrival_order([0.1, 0.9], [math.inf, math.inf], unarrived_last=True) == (0.0, 0)
+    assert arrival_order([0.1, 0.9], [3.0, math.inf]) == (0.0, 0)
+    # with three agents, 0.5 and 0.9 never arrive: only the pairs with 0.1 count
+    assert arrival_order([0.5, 0.1, 0.9], [math.inf, 2.0, math.inf], unarrived_last=True) == (2.0, 2)
 
 
 def test_sign_test_p_values():

@@ -13,7 +13,8 @@ The give-way columns correlate each agent's social index with its path excess
 (path length until arrival / straight start-target distance - 1) over all
 agents of all seeds (:func:`path_excess`) and with its arrival time, and count
 how often the more egoistic agent of a pair arrives first, with a sign test
-(:func:`arrival_order`; in a two-robot bottleneck: who went through first).
+(:func:`arrival_order`; in a two-robot bottleneck: who went through first; a
+second column counts an agent that never arrived as arriving last).
 ``--scenario narrow_passage`` (a fixed pair) takes no ``--n-agents``.
 """
 
@@ -110,18 +111,25 @@ def evaluate_policy(name: str, env_fn, seeds: list[int], label: str | None = Non
     }
 
 
-def arrival_order(social: np.ndarray, reach: np.ndarray) -> tuple[float, int]:
+def arrival_order(social: np.ndarray, reach: np.ndarray, unarrived_last: bool = False) -> tuple[float, int]:
     """Give-way in order, for one episode: over the pairs of agents that both
     arrived and have different social indices, how many arrived egoist first
     (the lower s strictly earlier; a tie in time counts one half). Returns
     (concordant count, number of pairs). In a two-robot bottleneck this is
-    "the more egoistic robot went through first"."""
+    "the more egoistic robot went through first". With ``unarrived_last``
+    an agent that never arrived counts as arriving after every agent that did,
+    so a pair in which only one got through counts too (in a channel the one
+    that yields may not make it before the horizon); pairs where neither
+    arrived still do not."""
     social, reach = np.asarray(social, float), np.asarray(reach, float)
-    ok = np.isfinite(reach)
-    s, t = social[ok], reach[ok]
+    arrived = np.isfinite(reach)
+    keep = np.ones_like(arrived) if unarrived_last else arrived
+    s, t, ok = social[keep], np.where(arrived, reach, np.inf)[keep], arrived[keep]
     ds = s[:, None] - s[None, :]
-    dt = t[:, None] - t[None, :]
-    upper = np.triu(np.ones_like(ds, dtype=bool), 1) & (ds != 0)
+    with np.errstate(invalid="ignore"):
+        dt = t[:, None] - t[None, :]  # inf - inf: neither arrived
+    pair = (ok[:, None] | ok[None, :]) if unarrived_last else np.ones_like(ds, dtype=bool)
+    upper = np.triu(np.ones_like(ds, dtype=bool), 1) & (ds != 0) & pair
     score = np.where(np.sign(ds) == np.sign(dt), 1.0, np.where(dt == 0, 0.5, 0.0))
     return float(score[upper].sum()), int(upper.sum())
 
@@ -139,12 +147,14 @@ def sign_test_p(k: float, n: int) -> float:
 
 
 def _order_stats(per_seed: list[dict]) -> dict:
-    k = n = 0
-    for p in per_seed:
-        dk, dn = arrival_order(p["social"], p["reach_time"])
-        k, n = k + dk, n + dn
-    return {"egoist_first": k / n if n else float("nan"), "egoist_first_pairs": n,
-            "egoist_first_p": sign_test_p(k, n)}
+    out = {}
+    for key, unarrived_last in (("egoist_first", False), ("egoist_first_any", True)):
+        k = n = 0
+        for p in per_seed:
+            dk, dn = arrival_order(p["social"], p["reach_time"], unarrived_last)
+            k, n = k + dk, n + dn
+        out.update({key: k / n if n else float("nan"), f"{key}_pairs": n, f"{key}_p": sign_test_p(k, n)})
+    return out
 
 
 def _time_corr(per_seed: list[dict]) -> float:
@@ -160,8 +170,9 @@ def _time_corr(per_seed: list[dict]) -> float:
 def table(rows: list[dict]) -> str:
     head = ("| policy | success | collision-free | agents reached by t_c | mean arrival time (arrived agents) "
             "| mean t_c | median min agent clearance | give-way corr(s, path excess) | path excess s<0.5 / s≥0.5 "
-            "| corr(s, arrival time) | egoist arrives first (pairs, p) | act ms/step |"
-            "\n|---|---|---|---|---|---|---|---|---|---|---|---|")
+            "| corr(s, arrival time) | egoist arrives first (pairs, p) "
+            "| egoist first, unarrived last (pairs, p) | act ms/step |"
+            "\n|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     lines = [head]
     for r in rows:
         rt = f"{r['reach_time_mean']:.2f} s" if r["reach_time_mean"] is not None else "–"
@@ -170,7 +181,8 @@ def table(rows: list[dict]) -> str:
                      f"{r['t_c_mean']:.2f} s | {r['min_clearance_agents_median']:.3f} m | "
                      f"{r['giveway_corr']:+.2f} | {r['path_excess_s_lt_0.5']:.3f} / {r['path_excess_s_ge_0.5']:.3f} | "
                      f"{r['giveway_time_corr']:+.2f} | {r['egoist_first']:.2f} ({r['egoist_first_pairs']}, "
-                     f"p = {r['egoist_first_p']:.2g}) | {r['act_ms_mean']:.2f} |")
+                     f"p = {r['egoist_first_p']:.2g}) | {r['egoist_first_any']:.2f} ({r['egoist_first_any_pairs']}, "
+                     f"p = {r['egoist_first_any_p']:.2g}) | {r['act_ms_mean']:.2f} |")
     return "\n".join(lines)
 
 
