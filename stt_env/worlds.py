@@ -35,8 +35,8 @@ def _separate_sweeps(pos, obstacle_pos, pi, pj, contact, agent_pair, lo, hi, cli
     place: per sweep every pair ``(pi[k], pj[k])`` (an agent pair if
     ``agent_pair[k]``, else agent ``pi[k]`` and obstacle ``pj[k]``) is pushed
     apart to ``contact[k]``, then positions are clipped to ``[lo, hi]`` if
-    ``clip``; stops when no correction exceeds ``tol``. Returns the sweeps run."""
-    for sweep in range(sweeps):
+    ``clip``; stops when no correction exceeds ``tol``."""
+    for _ in range(sweeps):
         worst = 0.0
         for k in range(pi.shape[0]):
             i, j = pi[k], pj[k]
@@ -68,9 +68,7 @@ def _separate_sweeps(pos, obstacle_pos, pi, pj, contact, agent_pair, lo, hi, cli
                     worst = max(worst, abs(v - pos[i, a]))
                     pos[i, a] = v
         if worst <= tol:
-            return sweep + 1
-    return sweeps
-
+            return
 
 
 class ContactLog:
@@ -158,15 +156,21 @@ class Pymunk2DWorld:
         if order[: self.n + self.m] != expected:
             raise RuntimeError("pymunk iterates bodies in an unexpected order; "
                                "the batch records would not match the bodies")
-        self._records = np.zeros((len(order), 4))
         self._get_buf = batch.Buffer()
         batch.get_space_bodies(self.space, self._fields, self._get_buf)
-        self._fixed_records = np.frombuffer(self._get_buf.float_buf()).reshape(-1, 4)[self.n + self.m:].copy()
+        # Rows past n + m (the static body) keep their state: only read, never written.
+        self._records = np.frombuffer(self._get_buf.float_buf()).reshape(-1, 4).copy()
         self._set_buf = batch.Buffer()
         self._set_buf.set_float_buf(self._records)
         self.body_radius = task.body_radius.astype(np.float64)
         self.obstacle_radius = task.obstacles.radius.astype(np.float64)
-        self.bounds = np.asarray(task.bounds, np.float64) if task.walls else None
+        # Where agent centres may be inside the walls (fixed per task).
+        if task.walls:
+            bounds = np.asarray(task.bounds, np.float64)
+            self._lo = bounds[0] + self.body_radius[:, None]
+            self._hi = bounds[1] - self.body_radius[:, None]
+        else:
+            self._lo = self._hi = None
         self._touched = False  # a contact was reported in the current sub-step
 
     def _body_order(self) -> list[int]:
@@ -209,6 +213,7 @@ class Pymunk2DWorld:
         overlapping wall balls is in contact every sub-step."""
         rho, r_obs = self.body_radius, self.obstacle_radius
         rho_max = float(rho.max())
+        # (empty first entries: a lone agent without obstacles still gets the wall clip)
         pi, pj = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
         contact, agent_pair = [np.zeros(0)], [np.zeros(0, np.bool_)]
         if self.n > 1:
@@ -219,18 +224,13 @@ class Pymunk2DWorld:
             rows, index, _ = pairs_within(pos, obstacle_pos, rho_max + float(r_obs.max()) + margin)
             pi.append(rows), pj.append(index), contact.append(rho[rows] + r_obs[index])
             agent_pair.append(np.zeros(rows.size, np.bool_))
-        clip = self.bounds is not None
-        if clip:
-            lo, hi = self.bounds[0] + rho[:, None], self.bounds[1] - rho[:, None]
-        else:
-            lo = hi = np.zeros((0, 2))
-        _separate_sweeps(pos, np.ascontiguousarray(obstacle_pos), np.concatenate(pi).astype(np.int64),
-                         np.concatenate(pj).astype(np.int64), np.concatenate(contact),
-                         np.concatenate(agent_pair), lo, hi, clip, int(sweeps), float(tol))
+        clip = self._lo is not None
+        lo, hi = (self._lo, self._hi) if clip else (pos, pos)  # unused without walls
+        _separate_sweeps(pos, np.ascontiguousarray(obstacle_pos), np.concatenate(pi), np.concatenate(pj),
+                         np.concatenate(contact), np.concatenate(agent_pair), lo, hi, clip,
+                         int(sweeps), float(tol))
 
     def reset(self, pos: np.ndarray, obstacle_pos: np.ndarray, obstacle_vel: np.ndarray) -> None:
-        self._records[: self.n + self.m] = 0.0
-        self._records[self.n + self.m:] = self._fixed_records
         self._write(pos, np.zeros_like(pos), obstacle_pos, obstacle_vel)
 
     def _write(self, pos, vel, obstacle_pos, obstacle_vel) -> None:
