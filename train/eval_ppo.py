@@ -127,9 +127,8 @@ def arrival_order(social: np.ndarray, reach: np.ndarray, unarrived_last: bool = 
     s, t, ok = social[keep], np.where(arrived, reach, np.inf)[keep], arrived[keep]
     ds = s[:, None] - s[None, :]
     with np.errstate(invalid="ignore"):
-        dt = t[:, None] - t[None, :]  # inf - inf: neither arrived
-    pair = (ok[:, None] | ok[None, :]) if unarrived_last else np.ones_like(ds, dtype=bool)
-    upper = np.triu(np.ones_like(ds, dtype=bool), 1) & (ds != 0) & pair
+        dt = t[:, None] - t[None, :]  # inf - inf: neither arrived, not a pair
+    upper = np.triu(np.ones_like(ds, dtype=bool), 1) & (ds != 0) & (ok[:, None] | ok[None, :])
     score = np.where(np.sign(ds) == np.sign(dt), 1.0, np.where(dt == 0, 0.5, 0.0))
     return float(score[upper].sum()), int(upper.sum())
 

@@ -216,14 +216,13 @@ def _score(ev: dict, giveway_weight: float = 0.0) -> float:
 
 
 @contextlib.contextmanager
-def _stop_on_signal():
+def _stop_on_signal(got: list[str]):
     """While learning, SIGINT (Ctrl-C) and SIGTERM ask the run to stop after the
     current step instead of killing it: the final model, the curve and the
-    record are still written (``stopped_by`` names the signal). Yields a list
-    that receives the signal's name; a second signal kills as usual."""
-    got: list[str] = []
+    record are still written (``stopped_by`` names the signal). The signal's
+    name is appended to ``got``; a second signal kills as usual."""
     if threading.current_thread() is not threading.main_thread():
-        yield got  # signal handlers can only be installed from the main thread
+        yield  # signal handlers can only be installed from the main thread
         return
 
     def handler(signum, frame):
@@ -234,7 +233,7 @@ def _stop_on_signal():
 
     old = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        yield got
+        yield
     finally:
         for sig, h in old.items():
             signal.signal(sig, h)
@@ -302,7 +301,7 @@ def train(cfg: dict, progress: bool = True) -> dict:
 
     curve: list[dict] = []
     stopped_early: dict = {}
-    stop_flag: list = []  # holds the signal list of _stop_on_signal while learning
+    signalled: list[str] = []  # filled by _stop_on_signal
     best = {"score": -np.inf, "timesteps": 0}
     t_start = time.perf_counter()
     seeds = list(cfg["eval_seeds"])
@@ -341,7 +340,7 @@ def train(cfg: dict, progress: bool = True) -> dict:
             if limit is not None and time.perf_counter() - t_start > 60.0 * float(limit):
                 stopped_early.update(at=int(self.num_timesteps), by="max_wall_minutes")
                 return False
-            return not (stop_flag and stop_flag[0])
+            return not signalled
 
         def _on_rollout_end(self) -> None:
             n = self.num_timesteps
@@ -361,8 +360,7 @@ def train(cfg: dict, progress: bool = True) -> dict:
             if self.bar is not None:
                 self.bar.close()
 
-    with _stop_on_signal() as signalled:
-        stop_flag.append(signalled)
+    with _stop_on_signal(signalled):
         model.learn(total_timesteps=cfg["timesteps"], callback=Periodic(), progress_bar=False)
     if signalled:
         stopped_early.update(at=int(model.num_timesteps), by=signalled[0])
