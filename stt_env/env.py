@@ -38,6 +38,10 @@ DEFAULT_REWARD_WEIGHTS = {
     # per second outside the target, times (1 - s_k): egoists are in a hurry,
     # altruists can afford to wait (an asymmetric arrival incentive)
     "urgency": 0.0,
+    # per metre gained by the *other* agents this step (their mean progress): a
+    # team share, so an agent that waits is paid for the gain it lets through
+    # (with n = 1 there is nobody else and the term is 0)
+    "team": 0.0,
 }
 
 
@@ -283,8 +287,8 @@ class NavEnv(ParallelEnv):
                 "tras": {"collided": c, "in_target": inside, "clearance_agents": c_aa,
                          "clearance_obstacles": c_ao, "action_clipped": clip, "t": t},
                 "reward_terms": {"progress": r_p, "reach": r_r, "collision": r_c, "late": r_l,
-                                 "proximity": r_x, "detour": r_d, "urgency": r_u}}
-            for a, k, c, inside, c_aa, c_ao, clip, r_p, r_r, r_c, r_l, r_x, r_d, r_u
+                                 "proximity": r_x, "detour": r_d, "urgency": r_u, "team": r_t}}
+            for a, k, c, inside, c_aa, c_ao, clip, r_p, r_r, r_c, r_l, r_x, r_d, r_u, r_t
             in zip(agents, keys, *col)
         }
 
@@ -307,8 +311,10 @@ class NavEnv(ParallelEnv):
         late = (~inside) & (self.t >= task.t_c)
         first_entry = inside & ~self.entered
         self.entered |= inside
+        gained = self._dist - dist
+        others = len(gained) - 1
         terms = {
-            "progress": wts["progress"] * (self._dist - dist),
+            "progress": wts["progress"] * gained,
             "reach": wts["reach"] * first_entry,
             "collision": -wts["collision"] * per_agent["collided"],
             "late": -wts["late"] * self.dt * late,
@@ -316,7 +322,8 @@ class NavEnv(ParallelEnv):
             "urgency": -wts["urgency"] * self.dt * (1.0 - task.social) * ~inside,
         }
         travelled = np.linalg.norm(self.pos - self._prev_pos, axis=1)
-        terms["detour"] = -wts["detour"] * np.maximum(travelled - (self._dist - dist), 0.0)
+        terms["detour"] = -wts["detour"] * np.maximum(travelled - gained, 0.0)
+        terms["team"] = wts["team"] * (gained.sum() - gained) / others if others else np.zeros_like(gained)
         self._dist, self._prev_pos = dist, self.pos
         return sum(terms.values()), terms
 

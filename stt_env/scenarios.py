@@ -94,7 +94,8 @@ def _arena(rng, obstacle_radius=0.18, obstacle_speed=0.12):
 
 
 def _narrow_passage(rng, gap=None, half_length=4.0, wall_radius=0.3, wall_extent=5.0,
-                    social_range=None, lateral_jitter=0.0, gap_range=None, wall_columns=1):
+                    social_range=None, lateral_jitter=0.0, gap_range=None, wall_columns=1,
+                    approach_range=None):
     """2 robots swap through a gap in a wall of static balls that fits one tube.
 
     ``wall_columns=k`` builds the wall from k columns of balls ``wall_radius``
@@ -109,7 +110,13 @@ def _narrow_passage(rng, gap=None, half_length=4.0, wall_radius=0.3, wall_extent
     at every reset (the default is the paper's fixed pair 0.1 / 0.9), so which
     side is egoistic changes from episode to episode: a learner must read the
     indices to know who goes first. ``lateral_jitter=j`` draws every start and
-    target height uniformly in [-j, j] (default 0: both on the gap's axis)."""
+    target height uniformly in [-j, j] (default 0: both on the gap's axis).
+    ``approach_range=(lo, hi)`` draws each robot's start distance from the
+    wall's centre line independently from U[lo, hi] (targets stay
+    ``half_length`` beyond the wall): the robots then often reach the gap at
+    different times, so a learner meets "the gap is taken" as well as the
+    simultaneous arrival (default: both start ``half_length`` away)."""
+    body_radius = 0.15
     j = float(lateral_jitter)
     if not 0.0 <= j < wall_extent:
         raise ValueError(f"lateral_jitter must be in [0, wall_extent = {wall_extent}), got {lateral_jitter}")
@@ -137,6 +144,13 @@ def _narrow_passage(rng, gap=None, half_length=4.0, wall_radius=0.3, wall_extent
         gap, narrowest = float(rng.uniform(lo, hi)), lo
     if int(wall_columns) != wall_columns or wall_columns < 1:
         raise ValueError(f"wall_columns must be a positive integer, got {wall_columns}")
+    if approach_range is not None:
+        lo, hi = (float(v) for v in approach_range)
+        clear_of_wall = wall_radius * (wall_columns + 1) / 2 + body_radius  # start outside the channel
+        if not clear_of_wall <= lo <= hi:
+            raise ValueError(f"approach_range must satisfy {clear_of_wall:.2f} <= lo <= hi "
+                             f"(start outside the channel), got {approach_range}")
+        start[:, 0] = np.array([-1.0, 1.0]) * rng.uniform(lo, hi, size=2)
     columns = wall_radius * (np.arange(int(wall_columns)) - (wall_columns - 1) / 2.0)
     per_side = 0
     while narrowest / 2 + wall_radius * (1 + 2 * per_side) <= wall_extent:
@@ -148,7 +162,7 @@ def _narrow_passage(rng, gap=None, half_length=4.0, wall_radius=0.3, wall_extent
     specs = [dict(kind="static", position=(float(xx), yy), radius=wall_radius) for xx in columns for yy in ys]
     return dict(
         dim=2, start=start, target=target, ball_radius=0.6,
-        t_c=16.0, social=social, body_radius=0.15, order=1, action_bound=3.0,
+        t_c=16.0, social=social, body_radius=body_radius, order=1, action_bound=3.0,
         obstacles=ObstacleSet.build(2, specs), horizon=20.0, sensing_range=2.0,
         bounds=None, walls=False,
     )

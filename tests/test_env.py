@@ -277,7 +277,7 @@ def test_infos_carry_task_tras_and_reward_terms():
         assert set(infos[a]["tras"]) >= {"collided", "in_target", "clearance_agents", "clearance_obstacles"}
         terms = infos[a]["reward_terms"]
         assert set(terms) == {"progress", "reach", "collision", "late", "proximity", "detour",
-                              "urgency"}
+                              "urgency", "team"}
         assert rewards[a] == pytest.approx(sum(terms.values()))
 
 
@@ -419,6 +419,23 @@ def test_narrow_passage_wall_columns_make_a_channel_two_robots_cannot_pass_in():
             scenarios.make("narrow_passage", wall_columns=bad)
 
 
+def test_narrow_passage_approach_range_draws_each_start_distance_outside_the_channel():
+    default = scenarios.make("narrow_passage", rng=0)
+    distances = []
+    for seed in range(40):
+        task = scenarios.make("narrow_passage", rng=seed, wall_columns=3, approach_range=(0.8, 6.0))
+        assert np.allclose(task.target, default.target)  # targets stay half_length beyond the wall
+        assert task.start[0, 0] < 0.0 < task.start[1, 0]  # each robot on its own side
+        distances.append(np.abs(task.start[:, 0]))
+    distances = np.array(distances)
+    assert distances.min() >= 0.8 and distances.max() <= 6.0
+    assert np.abs(distances[:, 0] - distances[:, 1]).max() > 2.0  # drawn independently
+    with pytest.raises(ValueError, match="approach_range"):  # 3 columns end 0.6 m out, plus the body
+        scenarios.make("narrow_passage", wall_columns=3, approach_range=(0.7, 6.0))
+    with pytest.raises(ValueError, match="approach_range"):
+        scenarios.make("narrow_passage", approach_range=(3.0, 2.0))
+
+
 def test_overlapping_targets_raise():
     from stt_env.obstacles import ObstacleSet
     from stt_env.task import validate_task
@@ -549,6 +566,23 @@ def test_urgency_term_scales_with_one_minus_social_index():
     alt, ego = (infos[a]["reward_terms"]["urgency"] for a in ("agent_0", "agent_1"))
     dt = env.unwrapped.dt
     assert alt == pytest.approx(-3.0 * dt * 0.1) and ego == pytest.approx(-3.0 * dt * 0.9)
+
+
+def test_team_term_pays_each_agent_the_others_mean_progress():
+    env = nav2d_v0.parallel_env(scenario="random_swap", n_agents=3, reward_weights={"team": 2.0})
+    env.reset(seed=0)
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        _, _, _, _, infos = env.step({a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents})
+        progress = np.array([infos[a]["reward_terms"]["progress"] for a in env.agents])
+        team = np.array([infos[a]["reward_terms"]["team"] for a in env.agents])
+        assert np.abs(progress).max() > 1e-3  # the agents moved, so the check has teeth
+        for k in range(3):
+            assert team[k] == pytest.approx(2.0 * np.delete(progress, k).mean())
+    single = nav2d_v0.parallel_env(scenario="random_swap", n_agents=1, reward_weights={"team": 2.0})
+    single.reset(seed=0)
+    _, _, _, _, infos = single.step({"agent_0": np.ones(2, np.float32)})
+    assert infos["agent_0"]["reward_terms"]["team"] == 0.0
 
 
 def test_contact_flag_ends_when_bodies_separate():
