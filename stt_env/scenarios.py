@@ -116,7 +116,7 @@ def _narrow_passage(rng, gap=None, half_length=4.0, wall_radius=0.3, wall_extent
     ``half_length`` beyond the wall): the robots then often reach the gap at
     different times, so a learner meets "the gap is taken" as well as the
     simultaneous arrival (default: both start ``half_length`` away)."""
-    body_radius = 0.15
+    body_radius, ball_radius = 0.15, 0.6
     j = float(lateral_jitter)
     if not 0.0 <= j < wall_extent:
         raise ValueError(f"lateral_jitter must be in [0, wall_extent = {wall_extent}), got {lateral_jitter}")
@@ -146,10 +146,10 @@ def _narrow_passage(rng, gap=None, half_length=4.0, wall_radius=0.3, wall_extent
         raise ValueError(f"wall_columns must be a positive integer, got {wall_columns}")
     if approach_range is not None:
         lo, hi = (float(v) for v in approach_range)
-        clear_of_wall = wall_radius * (wall_columns + 1) / 2 + body_radius  # start outside the channel
+        clear_of_wall = wall_radius * (wall_columns + 1) / 2 + ball_radius  # start ball off the wall
         if not clear_of_wall <= lo <= hi:
             raise ValueError(f"approach_range must satisfy {clear_of_wall:.2f} <= lo <= hi "
-                             f"(start outside the channel), got {approach_range}")
+                             f"(start ball clear of the wall), got {approach_range}")
         start[:, 0] = np.array([-1.0, 1.0]) * rng.uniform(lo, hi, size=2)
     columns = wall_radius * (np.arange(int(wall_columns)) - (wall_columns - 1) / 2.0)
     per_side = 0
@@ -161,7 +161,7 @@ def _narrow_passage(rng, gap=None, half_length=4.0, wall_radius=0.3, wall_extent
         ys += [y, -y]
     specs = [dict(kind="static", position=(float(xx), yy), radius=wall_radius) for xx in columns for yy in ys]
     return dict(
-        dim=2, start=start, target=target, ball_radius=0.6,
+        dim=2, start=start, target=target, ball_radius=ball_radius,
         t_c=16.0, social=social, body_radius=body_radius, order=1, action_bound=3.0,
         obstacles=ObstacleSet.build(2, specs), horizon=20.0, sensing_range=2.0,
         bounds=None, walls=False,

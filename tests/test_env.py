@@ -419,19 +419,20 @@ def test_narrow_passage_wall_columns_make_a_channel_two_robots_cannot_pass_in():
             scenarios.make("narrow_passage", wall_columns=bad)
 
 
-def test_narrow_passage_approach_range_draws_each_start_distance_outside_the_channel():
+def test_narrow_passage_approach_range_draws_each_start_distance_clear_of_the_wall():
     default = scenarios.make("narrow_passage", rng=0)
     distances = []
     for seed in range(40):
-        task = scenarios.make("narrow_passage", rng=seed, wall_columns=3, approach_range=(0.8, 6.0))
-        assert np.allclose(task.target, default.target)  # targets stay half_length beyond the wall
+        task = scenarios.make("narrow_passage", rng=seed, wall_columns=3, approach_range=(1.2, 6.0),
+                              lateral_jitter=1.5)  # validated: start balls clear of every wall ball
+        assert np.allclose(task.target[:, 0], default.target[:, 0])  # targets stay half_length beyond
         assert task.start[0, 0] < 0.0 < task.start[1, 0]  # each robot on its own side
         distances.append(np.abs(task.start[:, 0]))
     distances = np.array(distances)
-    assert distances.min() >= 0.8 and distances.max() <= 6.0
+    assert distances.min() >= 1.2 and distances.max() <= 6.0
     assert np.abs(distances[:, 0] - distances[:, 1]).max() > 2.0  # drawn independently
-    with pytest.raises(ValueError, match="approach_range"):  # 3 columns end 0.6 m out, plus the body
-        scenarios.make("narrow_passage", wall_columns=3, approach_range=(0.7, 6.0))
+    with pytest.raises(ValueError, match="approach_range"):  # 3 columns end 0.6 m out, plus the 0.6 m ball
+        scenarios.make("narrow_passage", wall_columns=3, approach_range=(1.1, 6.0))
     with pytest.raises(ValueError, match="approach_range"):
         scenarios.make("narrow_passage", approach_range=(3.0, 2.0))
 
