@@ -27,9 +27,12 @@ DEFAULT_REWARD_WEIGHTS = {
     "collision": 10.0,  # per step in physical contact
     "late": 1.0,  # per second outside the target after t_c
     # social discomfort per second: sum over neighbours of s_k/(s_k + s_l) *
-    # max(0, comfort - gap_kl), plus max(0, comfort - gap) for obstacles: the
-    # altruist bears most of the closeness of an egoist (as eq. SIF splits effort)
+    # max(0, comfort - gap_kl): the altruist bears most of the closeness of an
+    # egoist (as eq. SIF splits effort)
     "proximity": 0.0,
+    # per second, sum over obstacles of max(0, comfort - gap): not social, so
+    # weighed on its own (a channel's walls are close to whoever goes through)
+    "obstacle_proximity": 0.0,
     # per metre of path travelled beyond the distance to target gained this step
     # (>= 0 by the triangle inequality): makes a detour a cost borne by whoever
     # makes it, so yielding is a sacrifice (progress alone telescopes, so a detour
@@ -287,8 +290,9 @@ class NavEnv(ParallelEnv):
                 "tras": {"collided": c, "in_target": inside, "clearance_agents": c_aa,
                          "clearance_obstacles": c_ao, "action_clipped": clip, "t": t},
                 "reward_terms": {"progress": r_p, "reach": r_r, "collision": r_c, "late": r_l,
-                                 "proximity": r_x, "detour": r_d, "urgency": r_u, "team": r_t}}
-            for a, k, c, inside, c_aa, c_ao, clip, r_p, r_r, r_c, r_l, r_x, r_d, r_u, r_t
+                                 "proximity": r_x, "obstacle_proximity": r_o, "detour": r_d,
+                                 "urgency": r_u, "team": r_t}}
+            for a, k, c, inside, c_aa, c_ao, clip, r_p, r_r, r_c, r_l, r_x, r_o, r_d, r_u, r_t
             in zip(agents, keys, *col)
         }
 
@@ -319,6 +323,7 @@ class NavEnv(ParallelEnv):
             "collision": -wts["collision"] * per_agent["collided"],
             "late": -wts["late"] * self.dt * late,
             "proximity": -wts["proximity"] * self.dt * self._geom.discomfort,
+            "obstacle_proximity": -wts["obstacle_proximity"] * self.dt * self._geom.obstacle_discomfort,
             "urgency": -wts["urgency"] * self.dt * (1.0 - task.social) * ~inside,
         }
         travelled = np.linalg.norm(self.pos - self._prev_pos, axis=1)

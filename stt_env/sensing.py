@@ -94,10 +94,14 @@ class Geometry:
     clearance_aa: np.ndarray  # (n,) min_l ||p_k - p_l|| - rho_k - rho_l
     clearance_ao: np.ndarray  # (n,) min_j ||p_k - o_j|| - r_o,j - rho_k
     obs: np.ndarray  # (n, layout.size) float32 observation vectors
-    # (n,) sum_l s_k/(s_k + s_l) max(0, comfort - gap_kl) + sum_j max(0, comfort - gap_kj):
-    # the agent's share of the closeness of its neighbours, split as the paper's
-    # SIF splits avoidance effort (eq. SIF); obstacles are all the agent's to avoid.
+    # (n,) sum_l s_k/(s_k + s_l) max(0, comfort - gap_kl): the agent's share of the
+    # closeness of its neighbours, split as the paper's SIF splits avoidance effort
+    # (eq. SIF)
     discomfort: np.ndarray
+    # (n,) sum_j max(0, comfort - gap_kj) over obstacles: all the agent's to avoid.
+    # Kept apart from the social term so that a reward can weigh them differently
+    # (a narrow channel's walls are close to everyone who uses it)
+    obstacle_discomfort: np.ndarray
 
 
 @njit(cache=True, inline="always")  # once per token: a call would cost more than the copy
@@ -113,7 +117,8 @@ def _token(out, i, base, p, v, p_other, v_other, scalar):
 
 @njit(cache=True)
 def _sense(pos, vel, target, time_to_go, social, rho, obs_pos, obs_vel, obs_radius,
-           sensing_range, contact_range, comfort, K, M, token, out, clear_aa, clear_ao, discomfort):
+           sensing_range, contact_range, comfort, K, M, token, out, clear_aa, clear_ao, discomfort,
+           obstacle_discomfort):
     n, d = pos.shape
     m = obs_pos.shape[0]
     for i in range(n):
@@ -147,6 +152,7 @@ def _sense(pos, vel, target, time_to_go, social, rho, obs_pos, obs_vel, obs_radi
     # obstacles: sensed by surface distance ||p - o|| - r_o <= sensing_range
     for i in range(n):
         clear_ao[i] = np.inf
+        obstacle_discomfort[i] = 0.0
     if m == 0:
         return
     r_max = obs_radius.max()
@@ -166,7 +172,7 @@ def _sense(pos, vel, target, time_to_go, social, rho, obs_pos, obs_vel, obs_radi
             if surf[s] - rho[i] < clear_ao[i]:
                 clear_ao[i] = surf[s] - rho[i]
             if surf[s] - rho[i] < comfort:
-                discomfort[i] += comfort - (surf[s] - rho[i])
+                obstacle_discomfort[i] += comfort - (surf[s] - rho[i])
             if slot < M:
                 _token(out, i, own + (K + slot) * token, pos[i], vel[i], obs_pos[j], obs_vel[j],
                        obs_radius[j])
@@ -179,7 +185,7 @@ def sense(layout: ObsLayout, t: float, pos, vel, target, t_c, social, body_radiu
     ``comfort`` (see :class:`Geometry`), one compiled pass."""
     n = pos.shape[0]
     out = np.empty((n, layout.size), dtype=np.float32)
-    clear_aa, clear_ao, discomfort = np.empty(n), np.empty(n), np.empty(n)
+    clear_aa, clear_ao, discomfort, obstacle_discomfort = (np.empty(n) for _ in range(4))
     # pairs that can touch or be uncomfortable must be found even beyond the sensing range
     contact_range = 2.0 * float(body_radius.max()) + float(comfort) if n else 0.0
     _sense(np.ascontiguousarray(pos, dtype=np.float64), np.ascontiguousarray(vel, dtype=np.float64),
@@ -187,5 +193,5 @@ def sense(layout: ObsLayout, t: float, pos, vel, target, t_c, social, body_radiu
            np.ascontiguousarray(obs_pos, dtype=np.float64),
            np.ascontiguousarray(obs_vel, dtype=np.float64), obs_radius, float(sensing_range),
            contact_range, float(comfort), layout.n_neighbors, layout.n_obstacles, layout.token_size,
-           out, clear_aa, clear_ao, discomfort)
-    return Geometry(clear_aa, clear_ao, out, discomfort)
+           out, clear_aa, clear_ao, discomfort, obstacle_discomfort)
+    return Geometry(clear_aa, clear_ao, out, discomfort, obstacle_discomfort)

@@ -276,8 +276,8 @@ def test_infos_carry_task_tras_and_reward_terms():
     for a in env.agents:
         assert set(infos[a]["tras"]) >= {"collided", "in_target", "clearance_agents", "clearance_obstacles"}
         terms = infos[a]["reward_terms"]
-        assert set(terms) == {"progress", "reach", "collision", "late", "proximity", "detour",
-                              "urgency", "team"}
+        assert set(terms) == {"progress", "reach", "collision", "late", "proximity",
+                              "obstacle_proximity", "detour", "urgency", "team"}
         assert rewards[a] == pytest.approx(sum(terms.values()))
 
 
@@ -499,6 +499,21 @@ def test_proximity_term_splits_discomfort_by_social_share():
     alt, ego = (infos[a]["reward_terms"]["proximity"] for a in ("agent_0", "agent_1"))
     assert alt < ego < 0.0
     assert alt / ego == pytest.approx(9.0)
+
+
+def test_obstacle_proximity_is_its_own_term():
+    """In a channel of wall balls the walls' closeness goes to obstacle_proximity,
+    weighed on its own; the social proximity term only sees the other robot."""
+    env = nav2d_v0.parallel_env(scenario="narrow_passage", gap=0.5, wall_columns=3,
+                                reward_weights={"proximity": 1.0, "obstacle_proximity": 2.0})
+    env.reset(seed=0)
+    base = env.unwrapped
+    base.pos[0] = (0.0, 0.0)  # robot 0 in the channel, robot 1 far away on its start
+    _, _, _, _, infos = env.step({a: np.zeros(2, np.float32) for a in env.agents})
+    walls = infos["agent_0"]["reward_terms"]["obstacle_proximity"]
+    assert walls == pytest.approx(-2.0 * base.dt * base._geom.obstacle_discomfort[0]) and walls < 0.0
+    assert infos["agent_0"]["reward_terms"]["proximity"] == 0.0  # nobody within comfort
+    assert infos["agent_1"]["reward_terms"]["obstacle_proximity"] == 0.0  # 4 m from the wall
 
 
 def test_detour_term_charges_path_beyond_progress():

@@ -104,6 +104,19 @@ def test_scenario_kwargs_pass_a_count_only_where_it_is_taken():
     assert cfg["name"] == "ppo_narrow_passage_2d" and cfg["n_agents"] is None
 
 
+def test_obstacle_proximity_weight_follows_proximity_unless_given():
+    """Runs made before the obstacle term was split off keep their reward."""
+    from train.train_ppo import config_from_args, build_parser
+
+    def weights(*argv):
+        return config_from_args(build_parser().parse_args(list(argv)))["reward_weights"]
+
+    assert weights()["obstacle_proximity"] == weights()["proximity"]
+    assert weights("--proximity-weight", "40")["obstacle_proximity"] == 40.0
+    split = weights("--proximity-weight", "40", "--reward", "obstacle_proximity=1")
+    assert split["proximity"] == 40.0 and split["obstacle_proximity"] == 1.0
+
+
 def test_sigterm_stops_the_run_and_keeps_model_curve_and_record(tmp_path):
     """A long run stopped by SIGTERM (or Ctrl-C) ends after the current step and
     still writes the final model, the curve and the record."""

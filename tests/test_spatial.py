@@ -48,8 +48,8 @@ def _reference_obs(layout, pos, vel, target, ttg, social, rho, opos, ovel, orad,
     clear_ao = np.where(surf <= rng_, surf - rho[:, None], np.inf).min(axis=1, initial=np.inf)
     comfort = 0.8
     share = social[:, None] / (social[:, None] + social[None])
-    discomfort = (np.where(D <= reach, share * np.maximum(0, comfort - gap), 0).sum(axis=1)
-                  + np.where(surf <= rng_, np.maximum(0, comfort - (surf - rho[:, None])), 0).sum(axis=1))
+    discomfort = np.where(D <= reach, share * np.maximum(0, comfort - gap), 0).sum(axis=1)
+    obstacle_discomfort = np.where(surf <= rng_, np.maximum(0, comfort - (surf - rho[:, None])), 0).sum(axis=1)
     T = layout.token_size
     for i in range(n):
         js = [j for j in np.lexsort((np.arange(n), D[i])) if D[i, j] <= rng_][: layout.n_neighbors]
@@ -63,7 +63,7 @@ def _reference_obs(layout, pos, vel, target, ttg, social, rho, opos, ovel, orad,
                 b = layout.obs_offset + s * T
                 out[i, b:b + d], out[i, b + d:b + 2 * d] = opos[j] - pos[i], ovel[j] - vel[i]
                 out[i, b + 2 * d], out[i, b + 2 * d + 1] = orad[j], 1
-    return out.astype(np.float32), clear_aa, clear_ao, discomfort
+    return out.astype(np.float32), clear_aa, clear_ao, discomfort, obstacle_discomfort
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -77,7 +77,7 @@ def test_sense_matches_reference(dim, seed):
     t_c = rng.uniform(1, 10, n)
     opos, ovel, orad = rng.uniform(-6, 6, (m, dim)), rng.uniform(-1, 1, (m, dim)), rng.uniform(0.2, 1.0, m)
     geom = sense(layout, 0.5, pos, vel, target, t_c, social, rho, opos, ovel, orad, 2.5, comfort=0.8)
-    ref, caa, cao, disc = _reference_obs(layout, pos, vel, target, t_c - 0.5, social, rho, opos, ovel, orad, 2.5)
+    ref, caa, cao, disc, obs_disc = _reference_obs(layout, pos, vel, target, t_c - 0.5, social, rho, opos, ovel, orad, 2.5)
     assert np.allclose(geom.obs, ref, atol=1e-6)
     assert np.allclose(geom.clearance_aa, caa) and np.allclose(geom.clearance_ao, cao)
-    assert np.allclose(geom.discomfort, disc)
+    assert np.allclose(geom.discomfort, disc) and np.allclose(geom.obstacle_discomfort, obs_disc)

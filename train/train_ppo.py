@@ -12,11 +12,13 @@ Reward (``stt_env.env`` ``_rewards``, per agent and env step, summed over the
 held steps): progress (metres gained towards the target) + reach bonus (once)
 - collision (per step in contact) - late (per second outside the target after
 t_c) - proximity ``w * dt * discomfort_k`` with the social discomfort
-``discomfort_k = sum_l s_k/(s_k+s_l) * max(0, comfort - gap_kl)
-+ sum_obstacles max(0, comfort - gap)``: the closeness of a pair is split by
-social share as in the paper's SIF, so the more altruistic agent of a pair bears
-most of it and is meant to learn to give way. ``--proximity-weight`` (w) and
-``--comfort-distance`` set it; both are recorded in the JSON config.
+``discomfort_k = sum_l s_k/(s_k+s_l) * max(0, comfort - gap_kl)``: the closeness
+of a pair is split by social share as in the paper's SIF, so the more altruistic
+agent of a pair bears most of it and is meant to learn to give way -
+obstacle_proximity ``w_o * dt * sum_obstacles max(0, comfort - gap)``.
+``--proximity-weight`` (w) and ``--comfort-distance`` set them; w_o is w unless
+``--reward obstacle_proximity=W_O`` says otherwise (so the runs made before the
+two were split keep their reward); all are recorded in the JSON config.
 
 Writes to ``--out``: ``<name>.zip`` (the kept model: best held-out evaluation by
 default), ``<name>_final.zip``, ``<name>.json`` (config, versions, wall time,
@@ -165,6 +167,8 @@ def config_from_args(args: argparse.Namespace) -> dict:
     rewards = {**DEFAULT_REWARD, **{k: float(v) for k, v in _kv(args.reward).items()}}
     if args.proximity_weight is not None:
         rewards["proximity"] = float(args.proximity_weight)
+    # obstacles were part of the proximity term until the two were split: same weight by default
+    rewards.setdefault("obstacle_proximity", rewards["proximity"])
     n_agents = scenario_kwargs(args.scenario, args.n_agents).get("n_agents")
     name = args.name or "ppo_" + task_label(args.scenario, args.dim, n_agents)
     cfg = {k: v for k, v in vars(args).items() if k not in ("reward", "env_kw", "proximity_weight")}
