@@ -55,6 +55,18 @@ def test_arrival_order_counts_egoist_first_pairs():
     assert arrival_order([0.5, 0.1, 0.9], [math.inf, 2.0, math.inf], unarrived_last=True) == (2.0, 2)
 
 
+def test_halfway_times_first_time_nearer_the_target_than_the_start():
+    from train.eval_ppo import halfway_times
+
+    times = np.arange(5) * 0.5
+    start, target = np.array([[-4.0, 0.0], [4.0, 0.0]]), np.array([[4.0, 0.0], [-4.0, 0.0]])
+    x0 = np.array([-4.0, -1.0, 0.5, -0.2, 3.0])  # crosses at t = 1.0, back, forward again
+    x1 = np.array([4.0, 3.0, 2.0, 1.0, 0.5])  # never past x = 0
+    positions = np.stack([np.stack([x0, np.zeros(5)], -1), np.stack([x1, np.zeros(5)], -1)], axis=1)
+    out = halfway_times(times, positions, start, target)
+    assert out[0] == 1.0 and out[1] == math.inf
+
+
 def test_sign_test_p_values():
     from train.eval_ppo import sign_test_p
 
@@ -76,3 +88,6 @@ def test_main_runs_a_fixed_pair_scenario_and_counts_the_order():
     assert row["per_seed"][0]["social"] != [0.1, 0.9]  # drawn, not the paper's pair
     assert row["agents_arrived"] == 1.0 and row["egoist_first_pairs"] == 1
     assert row["egoist_first"] in (0.0, 0.5, 1.0) and row["egoist_first_p"] == 1.0
+    halfway, reach = row["per_seed"][0]["halfway_time"], row["per_seed"][0]["reach_time"]
+    assert all(0.0 < h < r for h, r in zip(halfway, reach))  # past halfway before arriving
+    assert row["egoist_first_halfway_pairs"] == 1

@@ -14,7 +14,9 @@ The give-way columns correlate each agent's social index with its path excess
 agents of all seeds (:func:`path_excess`) and with its arrival time, and count
 how often the more egoistic agent of a pair arrives first, with a sign test
 (:func:`arrival_order`; in a two-robot bottleneck: who went through first; a
-second column counts an agent that never arrived as arriving last).
+second column counts an agent that never arrived as arriving last; a third
+orders the agents by when they got past halfway, :func:`halfway_times`, so a
+robot that yields a channel and later stops short of its target still counts).
 ``--scenario narrow_passage`` (a fixed pair) takes no ``--n-agents``.
 """
 
@@ -45,6 +47,17 @@ def path_excess(res) -> tuple[np.ndarray, np.ndarray]:
         T = steps.shape[0] if not np.isfinite(reach[k]) else min(steps.shape[0], int(round(reach[k] / res.dt)))
         out[k] = steps[:T, k].sum() / max(np.linalg.norm(target[k] - start[k]), 1e-9) - 1.0
     return np.asarray(snap["social"], float), out
+
+
+def halfway_times(times: np.ndarray, positions: np.ndarray, start: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Per agent: the first time it is nearer its target than its start (it has
+    crossed the plane halfway between them), ``inf`` if never. In a two-robot
+    channel this is who went through first, whether or not the robot then
+    enters its target ball: the order of passage, not of arrival."""
+    past = (np.linalg.norm(positions - target[None], axis=-1)
+            < np.linalg.norm(positions - start[None], axis=-1))  # (T+1, n)
+    first = np.argmax(past, axis=0)
+    return np.where(past.any(axis=0), np.asarray(times, float)[first], np.inf)
 
 
 def giveway_stats(social: np.ndarray, excess: np.ndarray) -> dict:
@@ -79,6 +92,9 @@ def evaluate_policy(name: str, env_fn, seeds: list[int], label: str | None = Non
         reach = np.asarray(summ["reach_time"], float)
         t_c = np.asarray(summ["t_c"], float)
         soc, exc = path_excess(res)
+        snap = res.snapshot0
+        halfway = halfway_times(res.times, res.positions, np.asarray(snap["start"], float),
+                                np.asarray(snap["target"], float))
         soc_all.append(soc)
         exc_all.append(exc)
         per_seed.append({
@@ -90,6 +106,7 @@ def evaluate_policy(name: str, env_fn, seeds: list[int], label: str | None = Non
             "min_clearance_agents": float(summ["min_clearance_agents"]),
             "n_contact_pairs": int(summ["n_contact_pairs"]),
             "social": soc.tolist(), "path_excess": exc.tolist(), "reach_time": reach.tolist(),
+            "halfway_time": halfway.tolist(),
         })
         act_ms.append(1e3 * res.act_seconds.mean())
     arr = [r for r in per_seed if r["reach_time_mean"] is not None]
@@ -147,10 +164,12 @@ def sign_test_p(k: float, n: int) -> float:
 
 def _order_stats(per_seed: list[dict]) -> dict:
     out = {}
-    for key, unarrived_last in (("egoist_first", False), ("egoist_first_any", True)):
+    for key, times, unarrived_last in (("egoist_first", "reach_time", False),
+                                       ("egoist_first_any", "reach_time", True),
+                                       ("egoist_first_halfway", "halfway_time", True)):
         k = n = 0
         for p in per_seed:
-            dk, dn = arrival_order(p["social"], p["reach_time"], unarrived_last)
+            dk, dn = arrival_order(p["social"], p[times], unarrived_last)
             k, n = k + dk, n + dn
         out.update({key: k / n if n else float("nan"), f"{key}_pairs": n, f"{key}_p": sign_test_p(k, n)})
     return out
@@ -170,8 +189,8 @@ def table(rows: list[dict]) -> str:
     head = ("| policy | success | collision-free | agents reached by t_c | mean arrival time (arrived agents) "
             "| mean t_c | median min agent clearance | give-way corr(s, path excess) | path excess s<0.5 / s≥0.5 "
             "| corr(s, arrival time) | egoist arrives first (pairs, p) "
-            "| egoist first, unarrived last (pairs, p) | act ms/step |"
-            "\n|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+            "| egoist first, unarrived last (pairs, p) | egoist past halfway first (pairs, p) | act ms/step |"
+            "\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     lines = [head]
     for r in rows:
         rt = f"{r['reach_time_mean']:.2f} s" if r["reach_time_mean"] is not None else "–"
@@ -181,7 +200,9 @@ def table(rows: list[dict]) -> str:
                      f"{r['giveway_corr']:+.2f} | {r['path_excess_s_lt_0.5']:.3f} / {r['path_excess_s_ge_0.5']:.3f} | "
                      f"{r['giveway_time_corr']:+.2f} | {r['egoist_first']:.2f} ({r['egoist_first_pairs']}, "
                      f"p = {r['egoist_first_p']:.2g}) | {r['egoist_first_any']:.2f} ({r['egoist_first_any_pairs']}, "
-                     f"p = {r['egoist_first_any_p']:.2g}) | {r['act_ms_mean']:.2f} |")
+                     f"p = {r['egoist_first_any_p']:.2g}) | {r['egoist_first_halfway']:.2f} "
+                     f"({r['egoist_first_halfway_pairs']}, p = {r['egoist_first_halfway_p']:.2g}) | "
+                     f"{r['act_ms_mean']:.2f} |")
     return "\n".join(lines)
 
 
