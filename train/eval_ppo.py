@@ -162,11 +162,19 @@ def sign_test_p(k: float, n: int) -> float:
     return float(min(1.0, 2 * tail))
 
 
+# order columns: (result key, per-seed times it orders by, unarrived agents count last)
+ORDER_COLUMNS = (("egoist_first", "reach_time", False),
+                 ("egoist_first_any", "reach_time", True),
+                 ("egoist_first_halfway", "halfway_time", True))
+
+
+def _order_cell(r: dict, key: str) -> str:
+    return f"{r[key]:.2f} ({r[f'{key}_pairs']}, p = {r[f'{key}_p']:.2g})"
+
+
 def _order_stats(per_seed: list[dict]) -> dict:
     out = {}
-    for key, times, unarrived_last in (("egoist_first", "reach_time", False),
-                                       ("egoist_first_any", "reach_time", True),
-                                       ("egoist_first_halfway", "halfway_time", True)):
+    for key, times, unarrived_last in ORDER_COLUMNS:
         k = n = 0
         for p in per_seed:
             dk, dn = arrival_order(p["social"], p[times], unarrived_last)
@@ -198,11 +206,9 @@ def table(rows: list[dict]) -> str:
                      f"{r['agents_reached_by_tc']:.2f} | {rt} ({r['agents_arrived']:.0%} arrived) | "
                      f"{r['t_c_mean']:.2f} s | {r['min_clearance_agents_median']:.3f} m | "
                      f"{r['giveway_corr']:+.2f} | {r['path_excess_s_lt_0.5']:.3f} / {r['path_excess_s_ge_0.5']:.3f} | "
-                     f"{r['giveway_time_corr']:+.2f} | {r['egoist_first']:.2f} ({r['egoist_first_pairs']}, "
-                     f"p = {r['egoist_first_p']:.2g}) | {r['egoist_first_any']:.2f} ({r['egoist_first_any_pairs']}, "
-                     f"p = {r['egoist_first_any_p']:.2g}) | {r['egoist_first_halfway']:.2f} "
-                     f"({r['egoist_first_halfway_pairs']}, p = {r['egoist_first_halfway_p']:.2g}) | "
-                     f"{r['act_ms_mean']:.2f} |")
+                     f"{r['giveway_time_corr']:+.2f} | "
+                     + " | ".join(_order_cell(r, key) for key, _, _ in ORDER_COLUMNS)
+                     + f" | {r['act_ms_mean']:.2f} |")
     return "\n".join(lines)
 
 
