@@ -145,6 +145,7 @@ def run_job(job: Job) -> dict:
     final_in = np.linalg.norm(res.positions[-1] - env.unwrapped.task.target, axis=1) \
         <= env.unwrapped.task.target_radius
     ms = res.steady_act_ms()
+    cert = res.certificate       # policies with tubes: Theorems 1-2 checked at every step
     return {
         **asdict(job),
         "success": s["success"],
@@ -158,6 +159,8 @@ def run_job(job: Job) -> dict:
         "act_ms_mean": float(ms.mean()),
         "act_ms_std": float(ms.std()),
         "steps": s["steps"],
+        "certificate": None if cert is None else bool(cert["holds"]),
+        "certificate_failed": None if cert is None else list(cert["failed"]),
     }
 
 
@@ -330,6 +333,7 @@ def aggregate(records: list[dict]) -> list[dict]:
     rows = []
     for (method, dim, n, cond), rs in sorted(groups.items()):
         arrival = [r["arrival_over_tc"] for r in rs if r["arrival_over_tc"] is not None]
+        certs = [r["certificate"] for r in rs if r.get("certificate") is not None]
         rows.append({
             "method": method, "dim": dim, "n": n, "condition": cond, "runs": len(rs),
             "success_rate": float(np.mean([r["success"] for r in rs])),
@@ -339,6 +343,7 @@ def aggregate(records: list[dict]) -> list[dict]:
             "min_clearance_agents": float(np.min([r["min_clearance_agents"] for r in rs])),
             "act_ms_mean": float(np.mean([r["act_ms_mean"] for r in rs])),
             "act_ms_std": float(np.std([r["act_ms_mean"] for r in rs])),
+            "certificate_rate": float(np.mean(certs)) if certs else None,
         })
     return rows
 
@@ -405,6 +410,23 @@ def write_report(records: list[dict], plan: Plan, out_dir: Path, wall_seconds: f
                     vals = [by.get((m, d, n, c)) for c in plan.conditions]
                     lines.append(f"| {m} | {d} | {n} | " + " | ".join(
                         "–" if v is None else _fmt_pct(v[metric]) for v in vals) + " |")
+    tubed = [m for m in plan.methods
+             if any(r["method"] == m and r["certificate_rate"] is not None for r in rows)]
+    if tubed:
+        lines += ["", "## Tube certificate (share of episodes in which it held at every step)", "",
+                  "Theorem 1 (i)-(iv) and Theorem 2 on the recorded tubes and bodies "
+                  "(`stt_env.evaluation.tube_certificate`): tubes in their targets from t_c on, "
+                  "off obstacles, pairwise disjoint, positive radii, every whole body inside "
+                  "its tube.", "",
+                  "| method | dim | n | " + " | ".join(plan.conditions) + " |",
+                  "|---|---:|---:|" + "---:|" * len(plan.conditions)]
+        for m in tubed:
+            for d in plan.dims:
+                for n in plan.ns:
+                    vals = [by.get((m, d, n, c)) for c in plan.conditions]
+                    lines.append(f"| {m} | {d} | {n} | " + " | ".join(
+                        "–" if v is None or v["certificate_rate"] is None
+                        else _fmt_pct(v["certificate_rate"]) for v in vals) + " |")
     lines += ["", "## Arrival time / t_c (mean over arrived agents) and min agent clearance (m)", ""]
     lines += ["| method | dim | n | condition | arrival / t_c | min clearance |", "|---|---:|---:|---|---:|---:|"]
     for r in rows:

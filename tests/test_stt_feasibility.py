@@ -125,6 +125,27 @@ def test_tubes_are_followable_never_freeze_and_stay_disjoint(seed, dim, n, condi
     assert d.worst_tube_gap >= 0.0 and d.barrier_violations == 0
     assert d.longest_still < 0.25 * float(task.t_c.min())
     assert reached.all()
+    assert d.left_tube_steps == 0, f"a body left its tube (Thm 2), worst |y - c|/r = {d.worst_error_ratio:.3f}"
+
+
+@pytest.mark.parametrize("condition", list(CONDITIONS))
+def test_uav_bodies_stay_inside_their_tubes_under_every_condition(condition):
+    """Theorem 2 with bounded accelerations (docs/decisions.md #10): 3D order-2 UAVs,
+    n = 5, each comparison condition: the whole body stays inside its tube at every
+    step and the certificate holds.  (Until 2026-12-15 the bodies lagged out of
+    their tubes while the tubes accelerated from rest, 3 to 23 cm, in every
+    condition: a wide initial velocity funnel, p = 3q, and a velocity band q sized
+    for nominal dynamics.)"""
+    from stt_env.evaluation import run_episode
+    env = nav3d_v0.parallel_env(scenario="random_swap", n_agents=5, **CONDITION_KW[condition])
+    policy = make_policy("stt", env, on_infeasible="raise")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = run_episode(env, policy, seed=7100)          # the env truncates at its horizon
+    cert = result.certificate
+    assert cert["body_in_tube"], (condition, cert["min_body_margin"])
+    assert cert["holds"], (condition, cert["failed"])
+    assert result.summary["success"]
 
 
 @pytest.mark.slow
@@ -143,3 +164,4 @@ def test_hidden_seeds_3d_n10_every_condition_is_a_strict_tras_success(condition)
         assert result.summary["success"], (condition, seed, result.summary["reach_time"])
         d = policy.diagnostics
         assert d.worst_tube_gap >= 0.0 and d.barrier_violations == 0
+        assert result.certificate["holds"], (condition, seed, result.certificate["failed"])

@@ -292,6 +292,7 @@ def known_bounds(tasks: Sequence[Mapping[str, Any]]) -> dict:
 INNER_GAIN_DT = 0.2      # order-2 velocity loop (nominal g = I)
 OUTER_GAIN_DT = 0.25     # order-1 position loop
 INNER_OVER_OUTER = 5.0   # order 2: the position loop this much slower than g_min x the velocity loop
+FUNNEL_START = 1.2       # order 2: gamma(0) = p = FUNNEL_START q (robots start at rest on their tubes)
 
 
 def gains(tasks: Sequence[Mapping[str, Any]], r_min) -> dict:
@@ -302,18 +303,26 @@ def gains(tasks: Sequence[Mapping[str, Any]], r_min) -> dict:
     G2 = 11.7 kappa2 / q^2 on x2 - r2 (eq. Control_ras, g = I).
     * order 1: G1 dt = OUTER_GAIN_DT (a stable discrete loop for any input gain of
       norm up to a few; the barrier raises the gain towards the tube's edge);
-    * order 2: G2 dt = INNER_GAIN_DT; q = 2 u_max / G2 (the action saturates at
-      e2 = 1/2, so the funnel edge keeps full authority), p = 3 q, mu = 0.5 / s;
-      the outer loop G1 = g_min G2 / INNER_OVER_OUTER, slower than the slowest
-      inner loop Assumption 2 allows."""
+    * order 2: G2 dt = INNER_GAIN_DT; q = 2 A / G2 with A = g_min u_max - f_max -
+      w_max the guaranteed acceleration (feasibility.authority; = u_max nominally,
+      where the action saturates at e2 = 1/2): the velocity band q/2 is what A
+      removes in one loop time 1/G2, so drift and disturbance cannot hold a
+      velocity error the position funnel has no room for; p = FUNNEL_START q
+      (the error starts at 0: robots start at rest on tubes at rest, and a wide
+      initial funnel only softened the loop while the tube accelerated away);
+      mu = 0.5 / s; the outer loop G1 = g_min G2 / INNER_OVER_OUTER, slower than
+      the slowest inner loop Assumption 2 allows."""
     b = known_bounds(tasks)
     dt, u_max = b["dt"], np.where(np.isfinite(b["u_max"]), b["u_max"], 10.0)
     ln3 = math.log(3.0)
     g2 = INNER_GAIN_DT / dt
-    q = 2.0 * u_max / g2
+    # an infeasible task (A <= 0, reported by the feasibility check) keeps a finite band
+    accel = np.maximum(authority(u_max, b["g_min"], b["f_max"], b["w_max"]), 0.1 * b["g_min"] * u_max)
+    q = 2.0 * accel / g2
     kappa2 = g2 * q ** 2 / (4.0 * ln3 / 0.375)
     kappa1 = np.where(b["order"] == 2, b["g_min"] * g2 / INNER_OVER_OUTER, OUTER_GAIN_DT / dt) / ln3
-    return {"kappa1": kappa1, "kappa2": kappa2, "p": 3.0 * q, "q": q, "mu": np.full(len(tasks), 0.5)}
+    return {"kappa1": kappa1, "kappa2": kappa2, "p": FUNNEL_START * q, "q": q,
+            "mu": np.full(len(tasks), 0.5)}
 
 
 PRESETS = {
