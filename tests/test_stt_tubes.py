@@ -374,6 +374,35 @@ def test_one_step_never_closes_more_than_theta_of_a_gap(gap, angle, gain, seed):
     assert report.violations == 0
 
 
+@FAST
+@given(st.floats(0.0, np.pi), st.floats(0.05, 3.0), st.floats(0.5, 1.0), st.floats(0.0, 2 * np.pi),
+       st.floats(0.2, 5.0))
+def test_braking_for_a_margin_keeps_the_acceleration_cap_when_it_can(angle, speed, frac, turn,
+                                                                     a_cap):
+    """Decision 9 with the limiter of decision 3.  The limiter removes only the closing
+    component, which used to leave the tangential acceleration the caps allowed on top
+    of the braking the margin needs (tube accelerations of 1.13 x the cap in the median
+    3D episode, up to 13 x at n = 20).  A margin whose allowance shrank by less than
+    the cap can brake in one sub-step: the result respects the margin exactly and
+    stays within the acceleration cap (to the 1 % the three alternations leave)."""
+    from policies.stt import kernels as K
+    h = 0.005
+    u = np.array([np.cos(angle), np.sin(angle), 0.0])           # unit normal of the margin
+    tangent = np.array([-u[1], u[0], 0.0])
+    v = speed * np.array([np.cos(turn), np.sin(turn), 0.0])
+    reach = a_cap * h * h                                        # the cap's displacement change
+    allow = max(-float(u @ v) * h - 0.5 * frac * reach, 0.0)     # shrank since the last sub-step
+    # the caps let the candidate accelerate sideways at the full cap
+    delta = (v + a_cap * h * tangent) * h
+    rows = np.zeros((1, 5))
+    rows[0, 1:4], rows[0, 4] = u, allow
+    dx, dy, dz, _ = K.project_closing(rows, 1, *delta)
+    dx, dy, dz = K.accel_within_limiter(rows, 1, dx, dy, dz, *v, h, a_cap)
+    out = np.array([dx, dy, dz])
+    assert -float(u @ out) <= allow * (1 + 1e-9) + 1e-15
+    assert np.linalg.norm(out - v * h) <= 1.01 * reach
+
+
 # --------------------------------------------------------------------------
 # vectorised vs reference (oracle for later kernels)
 # --------------------------------------------------------------------------

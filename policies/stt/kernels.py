@@ -52,6 +52,7 @@ C_ORDER, C_RHO, C_K1, C_K2, C_VLIM, C_ULIM, C_FF, C_BRAKE = range(8)
 NC = 8
 # cyclic projection passes of the gap limiter before its guaranteeing scale
 LIMITER_PASSES = 3
+ACCEL_PASSES = 3          # alternations between the acceleration cap and the gap limiter
 # out_scalars of policy_step
 S_VIOL, S_MIN_TUBE_GAP, S_MIN_OBS_GAP, S_MIN_RADIUS, S_MAX_RATIO, S_ANY_SAT, S_ANY_LEFT, \
     S_ANY_CAPPED, S_REBUILDS = range(9)
@@ -404,6 +405,33 @@ def project_closing(rows, m, dx, dy, dz):
         dy *= scale
         dz *= scale
     return dx, dy, dz, changed
+
+
+@njit(**_JIT)
+def accel_within_limiter(rows, m, dx, dy, dz, vx, vy, vz, h, a_cap):
+    """After the gap limiter: bring the tube's acceleration |Delta/h - v| back within
+    a_cap where the margins allow it (docs/decisions.md #9).  The limiter removes the
+    closing component only, so the tangential acceleration the caps allowed is kept
+    on top of the braking; alternate the acceleration ball around v and the limiter's
+    half-spaces (ACCEL_PASSES times), the limiter last: the margins come first, and
+    a tube that must brake harder than a_cap still does (the diagnostics report it).
+    Returns (dx, dy, dz)."""
+    if not a_cap < INF:
+        return dx, dy, dz
+    reach = a_cap * h
+    for _ in range(ACCEL_PASSES):
+        ex = dx / h - vx
+        ey = dy / h - vy
+        ez = dz / h - vz
+        dv = math.sqrt(ex * ex + ey * ey + ez * ez)
+        if dv <= reach * (1.0 + 1e-9):
+            break
+        f = reach / dv
+        dx = (vx + ex * f) * h
+        dy = (vy + ey * f) * h
+        dz = (vz + ez * f) * h
+        dx, dy, dz, _ = project_closing(rows, m, dx, dy, dz)
+    return dx, dy, dz
 
 
 @njit(**_JIT)
@@ -1142,6 +1170,9 @@ def advance_tubes(c, tv, t, dt, substeps, P, target, dim, literal, hold, theta,
                                                    0.5 * theta, h, brake)
                     m += 1
             dx, dy, dz, projected = project_closing(rows, m, dx, dy, dz)
+            if projected:
+                dx, dy, dz = accel_within_limiter(rows, m, dx, dy, dz, tv[k, 0], tv[k, 1],
+                                                  tv[k, 2], h, brake)
             if limited or projected:
                 capped[k] = True
             vx, vy, vz = dx / h, dy / h, dz / h

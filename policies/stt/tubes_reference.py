@@ -238,6 +238,19 @@ def _project(delta, rows, passes=3):
     return delta, changed
 
 
+def _accel_within_limiter(delta, rows, velocity, h, a_cap, passes=3):
+    """Acceleration cap and limiter alternated, the limiter last (decision 9)."""
+    if not math.isfinite(a_cap):
+        return delta
+    for _ in range(passes):
+        dv = delta / h - velocity
+        if _norm(dv) <= a_cap * h * (1.0 + 1e-9):
+            break
+        delta = (velocity + dv * (a_cap * h / _norm(dv))) * h
+        delta, _ = _project(delta, rows)
+    return delta
+
+
 def step_reference(centres, t, dt, params: TubeParams, obstacles: Obstacles, substeps=1,
                    velocities=None):
     """Same contract as ``tubes.step_tubes``, agent by agent."""
@@ -292,6 +305,8 @@ def step_reference(centres, t, dt, params: TubeParams, obstacles: Obstacles, sub
                     min_agent_gap = min(min_agent_gap, gap)
                 rows.append((_unit(diff), _allowance(gap, 0.5 * theta, h, brake)))
             delta, projected = _project(delta, rows)
+            if projected:
+                delta = _accel_within_limiter(delta, rows, velocities[k], h, brake)
             if limited or projected:
                 capped[k] = True
             velocities[k] = delta / h
