@@ -71,16 +71,16 @@ class EpisodeResult:
                "act_ms_std": float(self.steady_act_ms().std()) if self.act_seconds.size else None,
                "first_act_ms": float(1e3 * self.act_seconds[0]) if self.act_seconds.size else None,
                "certificate": self.certificate, "policy_diagnostics": self.policy_diagnostics}
-        return _jsonable(out)
+        return jsonable(out)
 
 
-def _jsonable(x):
+def jsonable(x):
     if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
+        return {str(k): jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
+        return [jsonable(v) for v in x]
     if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
+        return jsonable(x.tolist())
     if isinstance(x, (np.floating, float)):
         v = float(x)
         return v if np.isfinite(v) else str(v)

@@ -51,27 +51,11 @@ def _sha(arrays) -> str:
     return h.hexdigest()
 
 
-def _plain(x):
-    """JSON-ready copy of a monitor summary (floats kept exactly via repr)."""
-    if isinstance(x, dict):
-        return {str(k): _plain(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_plain(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _plain(x.tolist())
-    if isinstance(x, (bool, np.bool_)):
-        return bool(x)
-    if isinstance(x, (int, np.integer)):
-        return int(x)
-    if isinstance(x, (float, np.floating)):
-        return repr(float(x))
-    return x
-
-
 def record(scenario: str, dim: int, policy: str, seed: int, env_kw: dict) -> dict:
     """The first STEPS steps of one run, as hashes (and per-step sums to locate a change)."""
     from policies import make_policy
     from stt_env import nav2d_v0, nav3d_v0
+    from stt_env.evaluation import jsonable
 
     make = nav2d_v0 if dim == 2 else nav3d_v0
     env = make.parallel_env(scenario=scenario, **env_kw)
@@ -90,7 +74,7 @@ def record(scenario: str, dim: int, policy: str, seed: int, env_kw: dict) -> dic
             obs, rew, _, _, infos = env.step(act)
             positions.append(env.unwrapped.pos.copy())
             rewards.append(np.array([rew.get(a, np.nan) for a in agents]))
-    summary = _plain(env.unwrapped.monitor.summary())
+    summary = jsonable(env.unwrapped.monitor.summary())   # json floats are exact (repr)
     return {
         "steps": len(positions),
         "positions": _sha(positions),
