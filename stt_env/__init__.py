@@ -5,7 +5,15 @@ reach-avoid-stay navigation (the paper's SA-MAS with TRAS tasks).
 >>> env = nav2d_v0.parallel_env(scenario="swap_circle")
 """
 
-from . import nav2d_v0, nav3d_v0, scenarios
+from pathlib import Path as _Path
+
+from .jitcache import guard as _guard
+
+# the jitted functions of these files call each other across files: an edit to any
+# of them must reach the cached code of all (stt_env/jitcache.py)
+_guard(_Path(__file__).with_name(name) for name in ("spatial.py", "sensing.py", "worlds.py"))
+
+from . import nav2d_v0, nav3d_v0, scenarios  # noqa: E402
 
 __version__ = "0.1.0"
 __all__ = ["nav2d_v0", "nav3d_v0", "scenarios"]
