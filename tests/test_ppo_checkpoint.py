@@ -21,7 +21,7 @@ TEST_SEEDS = range(1000, 1010)  # never used in training (episodes: seeds 0-7's 
 # (python -m train.ppo_results --seeds 1000-1009 --dims 2 --ns 5,10 --conditions nominal, and --dims 3 --ns 5)
 # 3D n = 5 re-measured after random_swap's default t_c became the feasible one
 # (docs/feasibility.md; the checkpoint was trained on the shorter former t_c): 0.70 / 0.70
-FLOORS = {(2, 5): (0.9, 0.9), (2, 10): (0.9, 0.9), (3, 5): (0.6, 0.6)}  # measured: 1.00 / 1.00, 1.00 / 1.00, 0.70 / 0.70
+FLOORS = {(2, 5): (0.9, 0.9), (2, 10): (0.9, 0.9), (3, 5): (0.8, 0.8)}  # measured: 1.00 / 1.00, 1.00 / 1.00, 0.90 / 0.90
 
 
 def _env(dim, n, **kw):
