@@ -9,8 +9,8 @@ The experiment behind the margins of docs/feasibility.md."""
 import sys, time, warnings, json
 import numpy as np
 sys.path.insert(0, ".")
-from stt_env.compare import Job, run_job, _make_env
-from stt_env.evaluation import run_episode
+from stt_apps.compare import Job, run_job, _make_env
+from stt_apps.evaluation import run_episode
 from policies import make_policy
 
 def run(dim, n, cond, seed, verbose=False, **cfg):

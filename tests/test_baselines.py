@@ -21,7 +21,7 @@ from policies.baselines.sbc import (  # noqa: E402
 from policies.baselines.wbvc import (  # noqa: E402
     closest_point, wbvc_cell, wbvc_velocity, wbvc_weights)
 from stt_env import nav2d_v0, nav3d_v0  # noqa: E402
-from stt_env.evaluation import run_episode  # noqa: E402
+from stt_apps.evaluation import run_episode  # noqa: E402
 
 BASELINES = [("sbc", {"mode": "centralized"}), ("sbc", {"mode": "decentralized"}),
              ("ra_cbf", {}), ("wbvc", {}), ("orca", {})]

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from stt_env.compare import Plan, aggregate, run_plan, write_report
+from stt_apps.compare import Plan, aggregate, run_plan, write_report
 
 TIMING = ("act_ms_mean", "act_ms_std")
 
@@ -68,7 +68,7 @@ def test_interrupted_sweep_resumes_from_its_cache(tmp_path):
 
 
 def test_quick_plan_has_every_baseline_with_and_without_its_deadlock_resolution():
-    from stt_env.compare import BASELINES, policy_spec
+    from stt_apps.compare import BASELINES, policy_spec
 
     methods = Plan.quick().methods
     for b in BASELINES:
@@ -80,7 +80,7 @@ def test_quick_plan_has_every_baseline_with_and_without_its_deadlock_resolution(
 
 
 def test_quick_compare_cli_writes_both_variants(tmp_path, capsys):
-    from stt_env.cli import main
+    from stt_apps.cli import main
 
     out = tmp_path / "quick"
     assert main(["compare", "--quick", "--methods", "sbc", "sbc_literal", "--no-progress",
@@ -100,7 +100,7 @@ def test_quick_compare_cli_writes_both_variants(tmp_path, capsys):
 def test_custom_plan_from_the_command_line():
     import argparse
 
-    from stt_env.compare import plan_from_args
+    from stt_apps.compare import plan_from_args
 
     args = argparse.Namespace(quick=False, methods=["orca", "orca_literal"], dims=[2], ns=[5, 10],
                               conditions=["nominal"], seeds=3, seed_base=5000)
@@ -140,7 +140,7 @@ def _sweep_in_subprocess(cache, kill_mid_record_at=None, pause=0.0):
     sleeps ``pause`` s after each episode (so a kill from outside lands mid-sweep)."""
     script = textwrap.dedent(f"""
         import json, os, signal, time
-        from stt_env import compare
+        from stt_apps import compare
         real_append, real_job, written = compare._append, compare.run_job, [0]
         def append(sink, rec):
             written[0] += 1

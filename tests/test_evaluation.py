@@ -7,9 +7,9 @@ import pytest
 
 from policies import make_policy, names
 from stt_env import nav2d_v0, nav3d_v0
-from stt_env.cli import main
-from stt_env.evaluation import run_episode, tube_certificate
-from stt_env.plotting import snapshot_figure, write_video
+from stt_apps.cli import main
+from stt_apps.evaluation import run_episode, tube_certificate
+from stt_apps.plotting import snapshot_figure, write_video
 
 
 def test_registry_makes_both_worlds():

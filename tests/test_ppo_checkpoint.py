@@ -13,7 +13,7 @@ from policies import make_policy  # noqa: E402
 from policies.ppo import SHIPPED, load_config  # noqa: E402
 from policies.ppo.policy import DEFAULT_CHECKPOINT  # noqa: E402
 from stt_env import nav2d_v0, nav3d_v0  # noqa: E402
-from stt_env.evaluation import run_episode  # noqa: E402
+from stt_apps.evaluation import run_episode  # noqa: E402
 
 MODULES = {2: nav2d_v0, 3: nav3d_v0}
 TEST_SEEDS = range(1000, 1010)  # never used in training (episodes: seeds 0-7's streams; validation: 500-509)

@@ -7,7 +7,7 @@ import pytest
 
 from policies import make_policy
 from stt_env import nav2d_v0, nav3d_v0
-from stt_env.evaluation import run_episode
+from stt_apps.evaluation import run_episode
 
 CROWD_2D = dict(scenario="random_swap", n_agents=1000, layout="disc", swap="pairs")
 CROWD_3D = dict(scenario="random_swap", n_agents=1000, swap="pairs")

@@ -74,7 +74,7 @@ def test_actions_must_be_a_dict():
 
 def test_run_episode_acts_only_for_live_agents_when_agents_end_mid_episode():
     from policies import make_policy
-    from stt_env.evaluation import run_episode
+    from stt_apps.evaluation import run_episode
 
     env = nav2d_v0.parallel_env(scenario="swap_circle", terminate_on_collision=True)
     nominal, seen = make_policy("nominal", env), set()

@@ -2,7 +2,7 @@
 
 Every episode is capped by the env's max_cycles (the scenario horizon), so a
 failing policy cannot hang the suite. The tube certificate checks Theorem 1
-(i)-(iv) and Theorem 2 at every step (stt_env.evaluation.tube_certificate).
+(i)-(iv) and Theorem 2 at every step (stt_apps.evaluation.tube_certificate).
 """
 
 import warnings
@@ -13,7 +13,7 @@ import pytest
 from policies import make_policy
 from policies.stt import STTPolicy
 from stt_env import nav2d_v0, nav3d_v0
-from stt_env.evaluation import run_episode
+from stt_apps.evaluation import run_episode
 
 
 def _episode(mod, seed=0, policy=None, **kw):

@@ -12,7 +12,7 @@ from hypothesis import given, settings, strategies as st
 from policies import make_policy
 from policies.stt import feasibility
 from stt_env import nav2d_v0, nav3d_v0
-from stt_env.compare import CONDITIONS
+from stt_apps.compare import CONDITIONS
 
 CONDITION_KW = dict(CONDITIONS)
 
@@ -136,7 +136,7 @@ def test_uav_bodies_stay_inside_their_tubes_under_every_condition(condition):
     their tubes while the tubes accelerated from rest, 3 to 23 cm, in every
     condition: a wide initial velocity funnel, p = 3q, and a velocity band q sized
     for nominal dynamics.)"""
-    from stt_env.evaluation import run_episode
+    from stt_apps.evaluation import run_episode
     env = nav3d_v0.parallel_env(scenario="random_swap", n_agents=5, **CONDITION_KW[condition])
     policy = make_policy("stt", env, on_infeasible="raise")
     with warnings.catch_warnings():
@@ -155,7 +155,7 @@ def test_hidden_seeds_3d_n10_every_condition_is_a_strict_tras_success(condition)
     comparison condition: strict TRAS success (no contact, in target from t_c on) with
     the tube certificate holding, under the scenario's feasible default t_c, except
     Theorem 1 (i) for the tubes themselves (test below)."""
-    from stt_env.evaluation import run_episode
+    from stt_apps.evaluation import run_episode
     env = nav3d_v0.parallel_env(scenario="random_swap", n_agents=10, **CONDITION_KW[condition])
     policy = make_policy("stt", env, on_infeasible="raise")
     for seed in (7000, 7001, 7002):
@@ -178,7 +178,7 @@ def test_every_tube_is_inside_its_target_from_t_c_on_in_3d():
     0.16 m from its target at t_c (it came out of an avoidance manoeuvre at 1.9 m/s
     1 s before t_c and could not brake onto eta within the cap).  Strict xfail: it
     reports when a fix makes it hold."""
-    from stt_env.evaluation import run_episode
+    from stt_apps.evaluation import run_episode
     env = nav3d_v0.parallel_env(scenario="random_swap", n_agents=10)
     policy = make_policy("stt", env, on_infeasible="raise")
     with warnings.catch_warnings():

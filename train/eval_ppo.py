@@ -50,7 +50,7 @@ def _split_label(entry: str) -> tuple[str, str]:
 
 def evaluate_policy(name: str, env_fn, seeds: list[int], label: str | None = None, **policy_kw) -> dict:
     from policies import make_policy
-    from stt_env.evaluation import run_episode
+    from stt_apps.evaluation import run_episode
 
     env = env_fn()
     pol = make_policy(name, env, **policy_kw)
@@ -257,8 +257,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
         (out / f"{stem}.json").write_text(json.dumps({"env_kwargs": env_kw, "results": rows}, indent=2))
         _figure(rows, out / f"{stem}.png", title)
         from policies import make_policy
-        from stt_env.evaluation import run_episode
-        from stt_env.plotting import snapshot_figure
+        from stt_apps.evaluation import run_episode
+        from stt_apps.plotting import snapshot_figure
 
         seed = seeds[0] if args.snapshot_seed is None else args.snapshot_seed
         for label, name in entries:

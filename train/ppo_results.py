@@ -5,7 +5,7 @@ issue-14 targets beside it.
 
 Runs ``make_policy("ppo", env)`` (the shipped checkpoint of each world) on
 ``random_swap`` with the env's default arguments, for each world, n and
-condition, through the comparison harness (:func:`stt_env.compare.run_plan`:
+condition, through the comparison harness (:func:`stt_apps.compare.run_plan`:
 the same episode record as ``stt-env compare``; ``OUT/episodes.jsonl`` caches
 finished episodes, so an interrupted run resumes). The seeds must be held out:
 training validated on 500-509 and drew its episodes from seeds 0-7's streams.
@@ -46,7 +46,7 @@ def table(rows: list[dict], conditions: tuple[str, ...] | None = None) -> str:
 
 
 def main(argv: list[str] | None = None) -> list[dict]:
-    from stt_env.compare import CONDITIONS, Plan, aggregate, run_plan
+    from stt_apps.compare import CONDITIONS, Plan, aggregate, run_plan
 
     p = argparse.ArgumentParser(prog="ppo_results", description=__doc__.split("\n\n")[0])
     p.add_argument("--seeds", default="2000-2024", help="held-out seeds")

@@ -178,7 +178,7 @@ def config_from_args(args: argparse.Namespace) -> dict:
 def evaluate(model, cfg: dict, seeds: list[int], env=None, action_repeat: int | None = None) -> dict:
     """Deterministic episodes on ``seeds``; means of the TRAS monitor's summary."""
     from policies.ppo.policy import PPOPolicy
-    from stt_env.evaluation import run_episode
+    from stt_apps.evaluation import run_episode
 
     env = env if env is not None else make_env(cfg)
 

@@ -1,4 +1,4 @@
-"""Paper-style figures and videos from a recorded :class:`~stt_env.evaluation.EpisodeResult`.
+"""Paper-style figures and videos from a recorded :class:`~stt_apps.evaluation.EpisodeResult`.
 
 ``snapshot_figure`` draws up to 4 panels at chosen instants with the
 trajectories so far, the tubes (when recorded), obstacles and targets, like
@@ -14,7 +14,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from .render import draw_scene_2d, draw_scene_3d, scene_limits, social_color
+from stt_env.render import draw_scene_2d, draw_scene_3d, scene_limits, social_color
 
 
 def _scene_at(result, step: int) -> dict:

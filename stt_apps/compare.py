@@ -121,7 +121,7 @@ def _make_env(job: Job):
 
 
 def _episode(job: Job, env=None):
-    """The recorded episode (:class:`~stt_env.evaluation.EpisodeResult`) of one job."""
+    """The recorded episode (:class:`~stt_apps.evaluation.EpisodeResult`) of one job."""
     from policies import make_policy
 
     from .evaluation import run_episode
@@ -415,7 +415,7 @@ def write_report(records: list[dict], plan: Plan, out_dir: Path, wall_seconds: f
     if tubed:
         lines += ["", "## Tube certificate (share of episodes in which it held at every step)", "",
                   "Theorem 1 (i)-(iv) and Theorem 2 on the recorded tubes and bodies "
-                  "(`stt_env.evaluation.tube_certificate`): tubes in their targets from t_c on, "
+                  "(`stt_apps.evaluation.tube_certificate`): tubes in their targets from t_c on, "
                   "off obstacles, pairwise disjoint, positive radii, every whole body inside "
                   "its tube.", "",
                   "| method | dim | n | " + " | ".join(plan.conditions) + " |",

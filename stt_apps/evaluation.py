@@ -100,7 +100,7 @@ def tube_certificate(times, positions, obstacle_pos, obstacle_radius, body_radiu
     intersect), so memory stays O(n) per step; the reported minimum gaps are
     exact when below that radius and ``inf`` otherwise.
     """
-    from .spatial import pairs_within
+    from stt_env.spatial import pairs_within
 
     T, n = centres.shape[0], centres.shape[1]
     t, y = times[:T], positions[:T]
