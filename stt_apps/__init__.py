@@ -2,6 +2,8 @@
 
 * ``evaluation``: the episode runner (``run_episode``) and the tube certificate
   (Theorems 1-2 checked on a recorded episode);
+* ``metrics``: one definition of each reported quantity (success,
+  collision-free, arrival, clearance, act time with the first call apart);
 * ``compare``: the comparison study (``stt-env compare``);
 * ``plotting``: paper-style figures and videos of a recorded episode;
 * ``cli``: the ``stt-env`` command.

@@ -135,30 +135,23 @@ def _episode(job: Job, env=None):
 
 
 def run_job(job: Job) -> dict:
-    """One seeded episode of one method; a plain dict (JSON-ready)."""
+    """One seeded episode of one method; a plain dict (JSON-ready): the quantities
+    of :mod:`stt_apps.metrics` and, for policies with tubes, the certificate."""
+    from .metrics import episode_metrics
 
     env = _make_env(job)
     res = _episode(job, env)
-    s = res.summary
-    reach, t_c = np.array(s["reach_time"], float), np.array(s["t_c"], float)
-    arrived = np.isfinite(reach)
-    final_in = np.linalg.norm(res.positions[-1] - env.unwrapped.task.target, axis=1) \
-        <= env.unwrapped.task.target_radius
-    ms = res.steady_act_ms()
+    task = env.unwrapped.task
+    m = episode_metrics(res, task.target, task.target_radius)
     cert = res.certificate       # policies with tubes: Theorems 1-2 checked at every step
     return {
         **asdict(job),
-        "success": s["success"],
-        "collision_free": s["collision_free"],
-        "all_reached_by_tc": s["all_reached_by_tc"],
-        "deadlock": bool(s["collision_free"] and not final_in.all()),
-        "arrival_over_tc": float(np.mean(reach[arrived] / t_c[arrived])) if arrived.any() else None,
-        "fraction_arrived": float(arrived.mean()),
-        "min_clearance_agents": s["min_clearance_agents"],
-        "min_clearance_obstacles": s["min_clearance_obstacles"],
-        "act_ms_mean": float(ms.mean()),
-        "act_ms_std": float(ms.std()),
-        "steps": s["steps"],
+        **{key: m[key] for key in ("success", "collision_free", "all_reached_by_tc", "deadlock",
+                                   "arrival_over_tc")},
+        "fraction_arrived": m["arrived"],
+        **{key: m[key] for key in ("min_clearance_agents", "min_clearance_obstacles",
+                                   "act_ms_mean", "act_ms_std")},
+        "steps": res.summary["steps"],
         "certificate": None if cert is None else bool(cert["holds"]),
         "certificate_failed": None if cert is None else list(cert["failed"]),
     }

@@ -51,13 +51,16 @@ def _split_label(entry: str) -> tuple[str, str]:
 def evaluate_policy(name: str, env_fn, seeds: list[int], label: str | None = None, **policy_kw) -> dict:
     from policies import make_policy
     from stt_apps.evaluation import run_episode
+    from stt_apps.metrics import episode_metrics
 
     env = env_fn()
     pol = make_policy(name, env, **policy_kw)
     label = label or name
-    per_seed, act_ms, soc_all, exc_all = [], [], [], []
+    per_seed, act_ms, first_ms, soc_all, exc_all = [], [], [], [], []
     for s in seeds:
         res = run_episode(env, pol, seed=int(s), policy_name=label)
+        task = env.unwrapped.task                     # drawn at this episode's reset
+        m = episode_metrics(res, task.target, task.target_radius)
         summ = res.summary
         reach = np.asarray(summ["reach_time"], float)
         t_c = np.asarray(summ["t_c"], float)
@@ -68,17 +71,17 @@ def evaluate_policy(name: str, env_fn, seeds: list[int], label: str | None = Non
         soc_all.append(soc)
         exc_all.append(exc)
         per_seed.append({
-            "seed": int(s), "success": bool(summ["success"]), "collision_free": bool(summ["collision_free"]),
-            "reached_by_tc": float(np.mean(summ["reached_by_tc"])),
-            "arrived": float(np.isfinite(reach).mean()),
-            "reach_time_mean": float(reach[np.isfinite(reach)].mean()) if np.isfinite(reach).any() else None,
+            "seed": int(s), "success": m["success"], "collision_free": m["collision_free"],
+            "reached_by_tc": m["reached_by_tc"], "arrived": m["arrived"],
+            "reach_time_mean": m["reach_time_mean"],
             "t_c_mean": float(t_c.mean()),
-            "min_clearance_agents": float(summ["min_clearance_agents"]),
+            "min_clearance_agents": m["min_clearance_agents"],
             "n_contact_pairs": int(summ["n_contact_pairs"]),
             "social": soc.tolist(), "path_excess": exc.tolist(), "reach_time": reach.tolist(),
             "halfway_time": halfway.tolist(),
         })
-        act_ms.append(1e3 * res.act_seconds.mean())
+        act_ms.append(m["act_ms_mean"])
+        first_ms.append(m["first_act_ms"])
     arr = [r for r in per_seed if r["reach_time_mean"] is not None]
     return {
         "policy": label, "policy_name": name, "policy_kw": {k: str(v) for k, v in policy_kw.items()},
@@ -90,7 +93,8 @@ def evaluate_policy(name: str, env_fn, seeds: list[int], label: str | None = Non
         "reach_time_mean": float(np.mean([r["reach_time_mean"] for r in arr])) if arr else None,
         "t_c_mean": float(np.mean([r["t_c_mean"] for r in per_seed])),
         "min_clearance_agents_median": float(np.median([r["min_clearance_agents"] for r in per_seed])),
-        "act_ms_mean": float(np.mean(act_ms)),
+        "act_ms_mean": float(np.mean(act_ms)),           # first call of each episode excluded
+        "first_act_ms_mean": float(np.mean(first_ms)),   # ... and reported apart
         **giveway_stats(np.concatenate(soc_all), np.concatenate(exc_all)),
         "giveway_time_corr": _time_corr(per_seed),
         **_order_stats(per_seed),
@@ -167,8 +171,8 @@ def table(rows: list[dict]) -> str:
     head = ("| policy | success | collision-free | agents reached by t_c | mean arrival time (arrived agents) "
             "| mean t_c | median min agent clearance | give-way corr(s, path excess) | path excess s<0.5 / s≥0.5 "
             "| corr(s, arrival time) | egoist arrives first (pairs, p) "
-            "| egoist first, unarrived last (pairs, p) | egoist past halfway first (pairs, p) | act ms/step |"
-            "\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+            "| egoist first, unarrived last (pairs, p) | egoist past halfway first (pairs, p) | act ms/step "
+            "(first call) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     lines = [head]
     for r in rows:
         rt = f"{r['reach_time_mean']:.2f} s" if r["reach_time_mean"] is not None else "–"
@@ -178,7 +182,7 @@ def table(rows: list[dict]) -> str:
                      f"{r['giveway_corr']:+.2f} | {r['path_excess_s_lt_0.5']:.3f} / {r['path_excess_s_ge_0.5']:.3f} | "
                      f"{r['giveway_time_corr']:+.2f} | "
                      + " | ".join(_order_cell(r, key) for key, _, _ in ORDER_COLUMNS)
-                     + f" | {r['act_ms_mean']:.2f} |")
+                     + f" | {r['act_ms_mean']:.2f} ({r['first_act_ms_mean']:.1f}) |")
     return "\n".join(lines)
 
 

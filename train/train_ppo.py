@@ -176,9 +176,11 @@ def config_from_args(args: argparse.Namespace) -> dict:
 
 
 def evaluate(model, cfg: dict, seeds: list[int], env=None, action_repeat: int | None = None) -> dict:
-    """Deterministic episodes on ``seeds``; means of the TRAS monitor's summary."""
+    """Deterministic episodes on ``seeds``: means of the quantities of
+    :mod:`stt_apps.metrics` (``reach_minus_tc`` over the arrived agents)."""
     from policies.ppo.policy import PPOPolicy
     from stt_apps.evaluation import run_episode
+    from stt_apps.metrics import episode_metrics
 
     env = env if env is not None else make_env(cfg)
 
@@ -187,19 +189,14 @@ def evaluate(model, cfg: dict, seeds: list[int], env=None, action_repeat: int | 
     rows, soc, exc = [], [], []
     for s in seeds:
         res = run_episode(env, pol, seed=int(s))
-        summ = res.summary
+        task = env.unwrapped.task                     # drawn at this episode's reset
         so, ex = path_excess(res)
         soc.append(so)
         exc.append(ex)
-        reach = np.asarray(summ["reach_time"], float)
-        rows.append({
-            "success": float(summ["success"]),
-            "collision_free": float(summ["collision_free"]),
-            "reached_by_tc": float(np.mean(summ["reached_by_tc"])),
-            "arrived": float(np.isfinite(reach).mean()),
-            "reach_minus_tc": float(np.mean(reach - np.asarray(summ["t_c"])) if np.isfinite(reach).all()
-                                    else np.nan),
-        })
+        m = episode_metrics(res, task.target, task.target_radius)
+        rows.append({key: float(np.nan if m[key] is None else m[key])
+                     for key in ("success", "collision_free", "reached_by_tc", "arrived",
+                                 "reach_minus_tc")})
     out = {k: float(np.nanmean([r[k] for r in rows])) if any(np.isfinite(r[k]) for r in rows)
            else float("nan") for k in rows[0]}
     out["giveway_corr"] = giveway_stats(np.concatenate(soc), np.concatenate(exc))["giveway_corr"]

@@ -1,0 +1,66 @@
+"""One definition of each quantity reported about an episode.
+
+The comparison study (``compare.run_job``), training-time validation
+(``train.train_ppo.evaluate``) and the side-by-side evaluation
+(``train.eval_ppo.evaluate_policy``) all read a recorded episode through
+:func:`episode_metrics`; they differ only in how they aggregate and name the
+columns of their tables.
+
+=====================  =====================================================
+quantity               definition
+=====================  =====================================================
+success                strict TRAS (the monitor): no contact, and every agent
+                       in its target from its t_c to the end of the episode
+collision_free         no contact (the paper's success rate)
+all_reached_by_tc      every agent in its target from its t_c on (the monitor)
+reached_by_tc          the fraction of agents that are
+arrived                the fraction of agents that entered their target at all
+arrival_over_tc        mean of reach_time / t_c over the arrived agents
+reach_minus_tc         mean of reach_time - t_c over the arrived agents (s)
+reach_time_mean        mean reach_time over the arrived agents (s)
+deadlock               collision-free, but not every agent in its target at the end
+min_clearance_agents   smallest surface gap between two bodies (m; < 0: overlap)
+min_clearance_obstacles  smallest gap between a body and an obstacle (m)
+act_ms_mean, _std      policy time per step for all agents (ms), the first call
+                       excluded (it may load compiled kernels or warm up torch)
+first_act_ms           that first call, reported apart
+=====================  =====================================================
+
+Means over arrived agents are ``None`` when no agent arrived.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def episode_metrics(result, target, target_radius) -> dict:
+    """The quantities above for one recorded episode
+    (:class:`~stt_apps.evaluation.EpisodeResult`); ``target (n, d)`` and
+    ``target_radius (n,)`` are the task's."""
+    s = result.summary
+    reach = np.asarray(s["reach_time"], float)
+    t_c = np.asarray(s["t_c"], float)
+    arrived = np.isfinite(reach)
+
+    def over_arrived(values):
+        return float(np.mean(values[arrived])) if arrived.any() else None
+
+    final_in = np.linalg.norm(result.positions[-1] - np.asarray(target, float), axis=1) \
+        <= np.asarray(target_radius, float)
+    steady = result.steady_act_ms()
+    return {
+        "success": bool(s["success"]),
+        "collision_free": bool(s["collision_free"]),
+        "all_reached_by_tc": bool(s["all_reached_by_tc"]),
+        "reached_by_tc": float(np.mean(s["reached_by_tc"])),
+        "arrived": float(arrived.mean()),
+        "arrival_over_tc": over_arrived(reach / t_c),
+        "reach_minus_tc": over_arrived(reach - t_c),
+        "reach_time_mean": over_arrived(reach),
+        "deadlock": bool(s["collision_free"] and not final_in.all()),
+        "min_clearance_agents": float(s["min_clearance_agents"]),
+        "min_clearance_obstacles": float(s["min_clearance_obstacles"]),
+        "act_ms_mean": float(steady.mean()) if steady.size else None,
+        "act_ms_std": float(steady.std()) if steady.size else None,
+        "first_act_ms": float(1e3 * result.act_seconds[0]) if result.act_seconds.size else None,
+    }

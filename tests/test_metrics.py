@@ -1,0 +1,51 @@
+"""stt_apps.metrics: each quantity against a hand-made episode."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from stt_apps.evaluation import EpisodeResult
+from stt_apps.metrics import episode_metrics
+
+
+def _result(reach, t_c, in_target_at_end, act_seconds, contact=False):
+    n = len(reach)
+    target = np.zeros((n, 2))
+    final = np.where(np.asarray(in_target_at_end)[:, None], 0.1, 5.0) * np.ones((n, 2))
+    res = EpisodeResult(scenario="x", policy="p", seed=0, dt=0.02, times=np.array([0.0, 0.02]),
+                        positions=np.stack([np.ones((n, 2)), final]),
+                        obstacle_positions=np.zeros((2, 0, 2)),
+                        act_seconds=np.asarray(act_seconds, float),
+                        summary={"success": False, "collision_free": not contact,
+                                 "all_reached_by_tc": False,
+                                 "reached_by_tc": [r <= t for r, t in zip(reach, t_c)],
+                                 "reach_time": list(reach), "t_c": list(t_c),
+                                 "min_clearance_agents": 0.25, "min_clearance_obstacles": math.inf},
+                        snapshot0={})
+    return res, target, np.full(n, 0.5)
+
+
+def test_each_quantity_on_a_hand_made_episode():
+    # agent 0 on time (4 s of t_c 8), agent 1 late (12 s of 10), agent 2 never arrives
+    res, target, radius = _result([4.0, 12.0, math.inf], [8.0, 10.0, 10.0], [True, True, False],
+                                  [2.0, 0.001, 0.003])
+    m = episode_metrics(res, target, radius)
+    assert m["arrived"] == pytest.approx(2 / 3)
+    assert m["reached_by_tc"] == pytest.approx(1 / 3)
+    assert m["arrival_over_tc"] == pytest.approx((0.5 + 1.2) / 2)
+    assert m["reach_minus_tc"] == pytest.approx((-4.0 + 2.0) / 2)
+    assert m["reach_time_mean"] == pytest.approx(8.0)
+    assert m["deadlock"] is True                 # no contact, agent 2 not in its target at the end
+    assert m["act_ms_mean"] == pytest.approx(2.0) and m["act_ms_std"] == pytest.approx(1.0)
+    assert m["first_act_ms"] == pytest.approx(2000.0)   # the first call, apart
+    assert m["min_clearance_agents"] == 0.25 and m["collision_free"] is True
+
+
+def test_no_arrival_gives_none_and_a_contact_is_no_deadlock():
+    res, target, radius = _result([math.inf, math.inf], [5.0, 5.0], [False, False], [0.01, 0.01],
+                                  contact=True)
+    m = episode_metrics(res, target, radius)
+    assert m["arrived"] == 0.0 and m["arrival_over_tc"] is None and m["reach_minus_tc"] is None
+    assert m["deadlock"] is False and m["collision_free"] is False
