@@ -20,34 +20,8 @@ from . import validation as check
 from .dynamics import Disturbance, Dynamics, check_disturbance, check_dynamics
 from .monitor import TRASMonitor
 from .sensing import ObsLayout, sense
+from .rewards import DEFAULT_COST_WEIGHTS, DEFAULT_REWARD_WEIGHTS, cost_terms, reward_terms
 from .worlds import make_world
-
-DEFAULT_REWARD_WEIGHTS = {
-    "progress": 1.0,  # per metre of distance to target gained this step
-    "reach": 10.0,  # once, when the agent enters its target ball
-    "collision": 10.0,  # per step in physical contact
-    "late": 1.0,  # per second outside the target after t_c
-    # social discomfort per second: sum over neighbours of s_k/(s_k + s_l) *
-    # max(0, comfort - gap_kl): the altruist bears most of the closeness of an
-    # egoist (as eq. SIF splits effort)
-    "proximity": 0.0,
-    # per second, sum over obstacles of max(0, comfort - gap): not social, so
-    # weighed on its own (a channel's walls are close to whoever goes through)
-    "obstacle_proximity": 0.0,
-    # per metre of path travelled beyond the distance to target gained this step
-    # (>= 0 by the triangle inequality): makes a detour a cost borne by whoever
-    # makes it, so yielding is a sacrifice (progress alone telescopes, so a detour
-    # would only cost discounting)
-    "detour": 0.0,
-    # per second outside the target, times (1 - s_k): egoists are in a hurry,
-    # altruists can afford to wait (an asymmetric arrival incentive)
-    "urgency": 0.0,
-    # per metre gained by the *other* agents this step (their mean progress): a
-    # team share, so an agent that waits is paid for the gain it lets through
-    # (with n = 1 there is nobody else and the term is 0)
-    "team": 0.0,
-}
-
 
 class Observations(dict):
     """The observation dict of ``reset`` and ``step``: ``{agent: row view}``, plus
@@ -84,17 +58,6 @@ for _name in ("__setitem__", "__delitem__", "__ior__", "update", "pop", "popitem
 
 
 
-# Safe-RL cost (Safety-Gymnasium convention: a non-negative per-step ``cost``
-# beside the reward, 0 when nothing unsafe happens); ``cost_weights={...}``
-DEFAULT_COST_WEIGHTS = {
-    "contact": 1.0,  # per step in physical contact (agent-agent, agent-obstacle, agent-wall)
-    # per step, 1 - clearance / safety_margin while the smallest clearance (to an
-    # agent or an obstacle; arena walls count by contact only) is inside the
-    # margin: 0 at the margin, 1 at contact
-    "clearance": 0.0,
-    "late": 0.0,  # per step outside the target after t_c (Def. satras' "stay")
-}
-
 # The flat per-agent info keys (also the step_arrays keys), in the order
 # _full_infos fills them; "t" is the env time, the same for every agent.
 _INFO_COLUMNS = ("collided", "in_target", "clearance_agents", "clearance_obstacles",
@@ -118,9 +81,9 @@ class NavEnv(ParallelEnv):
     g_min is the Assumption 2 bound).
     disturbance: w_max, bound on ||w_z(t)|| at every instant and stage.
     obs_neighbors, obs_obstacles: K and M token slots in the observation.
-    reward_weights: dict overriding :data:`DEFAULT_REWARD_WEIGHTS`.
+    reward_weights: dict overriding :data:`stt_env.rewards.DEFAULT_REWARD_WEIGHTS`.
     comfort_distance: clearance below which the proximity term acts.
-    cost_weights: dict overriding :data:`DEFAULT_COST_WEIGHTS` (the safe-RL ``cost``).
+    cost_weights: dict overriding :data:`stt_env.rewards.DEFAULT_COST_WEIGHTS` (the safe-RL ``cost``).
     safety_margin: clearance (m) below which the ``clearance`` cost component acts.
     terminate_on_collision: end an agent's episode at its first contact.
     step_infos: ``"full"`` (flat per-agent info dicts with the keys :data:`INFO_KEYS`,
@@ -419,42 +382,22 @@ class NavEnv(ParallelEnv):
         return Observations({a: arr[self._index[a]] for a in self.agents})
 
     def _costs(self, per_agent) -> dict[str, np.ndarray]:
-        """The safe-RL cost (Safety-Gymnasium convention): ``cost`` >= 0 per agent and
-        step, the weighted sum of its ``cost_<name>`` components
-        (:data:`DEFAULT_COST_WEIGHTS`): contact (Def. satras' avoid: a contact
-        breaks it), clearance inside ``safety_margin``, outside the target after
-        t_c (Def. satras' stay). 0 when nothing unsafe happens."""
-        wts = self.cost_weights
+        """The safe-RL cost of this step (:func:`stt_env.rewards.cost_terms`)."""
         clearance = np.minimum(self._geom.clearance_aa, self._geom.clearance_ao)
-        late = (~per_agent["in_target"]) & (self.t >= self.task.t_c - 1e-9)
-        terms = {
-            "cost_contact": wts["contact"] * per_agent["collided"],
-            "cost_clearance": wts["clearance"] * np.clip(1.0 - clearance / self.safety_margin, 0.0, 1.0),
-            "cost_late": wts["late"] * late,
-        }
-        return {"cost": sum(terms.values()).astype(np.float64), **terms}
+        return cost_terms(self.cost_weights, self.t, self.task.t_c, per_agent["in_target"],
+                          per_agent["collided"], clearance, self.safety_margin)
 
     def _rewards(self, per_agent) -> tuple[np.ndarray, dict]:
-        task, wts = self.task, self.reward_weights
+        """The reward of this step (:func:`stt_env.rewards.reward_terms`); keeps the
+        episode state the terms need (entered, last distance, last position)."""
         dist = per_agent["dist_to_target"]
         inside = per_agent["in_target"]
-        late = (~inside) & (self.t >= task.t_c)
         first_entry = inside & ~self.entered
         self.entered |= inside
-        gained = self._dist - dist
-        others = len(gained) - 1
-        terms = {
-            "progress": wts["progress"] * gained,
-            "reach": wts["reach"] * first_entry,
-            "collision": -wts["collision"] * per_agent["collided"],
-            "late": -wts["late"] * self.dt * late,
-            "proximity": -wts["proximity"] * self.dt * self._geom.discomfort,
-            "obstacle_proximity": -wts["obstacle_proximity"] * self.dt * self._geom.obstacle_discomfort,
-            "urgency": -wts["urgency"] * self.dt * (1.0 - task.social) * ~inside,
-        }
-        travelled = np.linalg.norm(self.pos - self._prev_pos, axis=1)
-        terms["detour"] = -wts["detour"] * np.maximum(travelled - gained, 0.0)
-        terms["team"] = wts["team"] * (gained.sum() - gained) / others if others else np.zeros_like(gained)
+        terms = reward_terms(self.reward_weights, self.dt, self.t, self.task.t_c, self.task.social,
+                             self._dist, dist, inside, first_entry, per_agent["collided"],
+                             self._geom.discomfort, self._geom.obstacle_discomfort,
+                             np.linalg.norm(self.pos - self._prev_pos, axis=1))
         self._dist, self._prev_pos = dist, self.pos
         return sum(terms.values()), terms
 

@@ -1,5 +1,36 @@
-"""3D point-mass (UAV) world: ``parallel_env``, ``env`` (AEC) and ``raw_env``."""
+"""nav3d_v0: socially aware reach-avoid-stay navigation in 3D: point-mass UAVs.
 
+This environment is part of stt-env. Agents are spherical point masses (UAVs)
+with acceleration (order 2, the default) or velocity (order 1) inputs, unknown
+dynamics and a bounded disturbance on request; contacts are detected, not
+resolved. Each must reach its target ball by its prescribed time t_c, stay
+there, and never touch another body or an obstacle.
+
+| | |
+|---|---|
+| Import | ``from stt_env import nav3d_v0`` (or ``pettingzoo.make("parallel", "stt_env/nav3d_v0")``) |
+| API | Parallel (``parallel_env``); AEC through PettingZoo's converter (``env``) |
+| Actions | Continuous, ``Box(-u_max, u_max, (3,), float32)`` per agent (acceleration for order 2, velocity for order 1; ``u_max`` per scenario) |
+| Agents | ``agent_0 ... agent_{n-1}``; n per scenario (``swap_cube`` 8, ``random_swap`` ``n_agents``) |
+| Observation | ``Box(-inf, inf, (11 + 8 K + 8 M,), float32)``: own block (position, velocity, target offset, time to go, social index), K neighbour and M obstacle tokens nearest first (``env.unwrapped.obs_layout`` names them) |
+| State | ``Box(-inf, inf, (1 + 11 n + 7 m,), float32)``: t, per agent position, velocity, target, t_c, social index, per obstacle position, velocity, radius |
+| Rewards | ``stt_env.rewards``: progress, reach, collision, late (defaults), proximity, obstacle proximity, detour, urgency, team (weight 0 by default); a safe-RL ``cost`` in the infos |
+| Episode | truncated at ``max_cycles`` (default: the scenario's horizon / dt); with ``terminate_on_collision`` an agent ends at its first contact |
+| Default scenario | ``swap_cube`` (the paper's 3D study): 8 UAVs, obs (59,), state (89,), 1400 steps |
+
+Arguments: ``parallel_env(scenario="swap_cube", **kwargs)`` with the keywords
+of :class:`stt_env.env.NavEnv` (``dt``, ``substeps``, ``max_cycles``,
+``dynamics`` and ``g_min``/``g_span``/``g_skew``/``f_max``, ``disturbance``,
+``obs_neighbors``/``obs_obstacles``, ``reward_weights``, ``comfort_distance``,
+``cost_weights``, ``safety_margin``, ``terminate_on_collision``,
+``step_infos``, ``render_mode``/``render_size``) and those of the scenario
+(:mod:`stt_env.scenarios`). Every value is checked (a ``ValueError`` names it).
+
+Version history:
+
+* v0: initial release (2026-12). Per-agent infos are flat numbers
+  (``stt_env.env.INFO_KEYS``); the static task is ``env.unwrapped.task_spec(agent)``.
+"""
 from pettingzoo.utils.conversions import parallel_to_aec
 
 from .env import NavEnv

@@ -11,12 +11,14 @@ reports the contacts of that sub-step.
 
 Both read and write all bodies at once through arrays (pymunk's batch API for
 the 2D world), so the per-step Python work does not grow with per-body calls.
-Worlds never import rendering, sensing or policies.
+Worlds never import rendering, sensing or policies. Both implement :class:`World`,
+the interface the env drives (docs/architecture.md: adding a world).
 """
 
 from __future__ import annotations
 
 import math
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 import pymunk
@@ -27,6 +29,27 @@ from .spatial import pairs_within
 from .task import Task
 
 AGENT, OBSTACLE, WALL = 1, 2, 3
+
+
+@runtime_checkable
+class World(Protocol):
+    """What :class:`~stt_env.env.NavEnv` needs of a physics backend.
+
+    ``contacts``: the :class:`ContactLog` of the sub-steps since the env last
+    cleared it (agent pairs, agent-obstacle pairs, agents on walls).
+    ``reset(pos, obstacle_pos, obstacle_vel)``: place every body (the start of an
+    episode).  ``move(pos, vel, obstacle_pos, obstacle_vel, dt)``: move agents at
+    ``vel (n, d)`` from ``pos (n, d)`` and obstacles at their closed-form state for
+    one sub-step ``dt``, record its contacts, and return ``(new positions, the
+    velocities actually made)``, both ``(n, d)`` (a world that resolves contacts
+    returns the motion after resolution)."""
+
+    contacts: "ContactLog"
+
+    def reset(self, pos: np.ndarray, obstacle_pos: np.ndarray, obstacle_vel: np.ndarray) -> None: ...
+
+    def move(self, pos: np.ndarray, vel: np.ndarray, obstacle_pos: np.ndarray,
+             obstacle_vel: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]: ...
 
 
 @njit(cache=True)

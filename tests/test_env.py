@@ -669,3 +669,36 @@ def test_default_horizon_follows_each_drawn_task():
     fixed = nav2d_v0.parallel_env(scenario="random_swap", n_agents=5, max_cycles=7)
     fixed.reset(seed=3)
     assert fixed.unwrapped.max_cycles == 7
+
+
+def test_both_physics_backends_implement_the_world_interface():
+    """stt_env.worlds.World: the 2D pymunk world and the 3D point masses give the env
+    the same interface, and move returns (positions, velocities) of shape (n, d)."""
+    from stt_env.worlds import PointMass3DWorld, Pymunk2DWorld, World
+    for make, cls in ((nav2d_v0, Pymunk2DWorld), (nav3d_v0, PointMass3DWorld)):
+        env = make.parallel_env(scenario="random_swap", n_agents=3)
+        env.reset(seed=0)
+        world = env.unwrapped.world
+        assert isinstance(world, cls) and isinstance(world, World)
+        base = env.unwrapped
+        vel = np.ones_like(base.pos)
+        pos, moved = world.move(base.pos.copy(), vel, base.obstacle_pos, base.obstacle_vel, 0.01)
+        assert pos.shape == moved.shape == base.pos.shape
+        np.testing.assert_allclose(pos, base.pos + 0.01 * vel)     # far apart: no contact
+
+
+@pytest.mark.parametrize("mod", [nav2d_v0, nav3d_v0])
+def test_the_env_card_states_the_default_spaces(mod):
+    """The PettingZoo-style card of each env module names its default scenario's
+    observation and state shapes and horizon; they must be the env's."""
+    import re
+    env = mod.parallel_env()
+    env.reset(seed=0)
+    card = mod.__doc__
+    obs, state, steps = re.search(r"obs \((\d+),\), state \((\d+),\), (\d+) steps", card).groups()
+    agent = env.possible_agents[0]
+    assert env.observation_space(agent).shape == (int(obs),)
+    assert env.state_space.shape == (int(state),) and env.unwrapped.max_cycles == int(steps)
+    d, K, M = env.unwrapped.dim, env.unwrapped.obs_layout.n_neighbors, env.unwrapped.obs_layout.n_obstacles
+    own, token = 3 * d + 2, 2 * d + 2
+    assert f"({own} + {token} K + {token} M,)" in card and int(obs) == own + token * (K + M)
