@@ -489,6 +489,17 @@ def make(name: str, dim: int | None = None, rng: np.random.Generator | int | Non
     return task
 
 
+def specs(name: str, dim: int | None = None, rng: np.random.Generator | int | None = 0, *,
+          dt: float = 0.02, known_bounds: dict | None = None, **kw) -> list:
+    """The per-agent task specs (:class:`stt_env.task.TaskSpec`) of ``make(name, ...)``,
+    as the env publishes them: for policies and tests that run without an env.
+    ``known_bounds`` (``g_min``, ``f_max``, ``w_max``) are both published and used
+    for the feasible default t_c, as the env does."""
+    task = make(name, dim, rng, known_bounds=known_bounds, **kw)
+    bounds = {key: float(v) for key, v in (known_bounds or {}).items()}
+    return [task.agent_spec(k, dt, **bounds) for k in range(task.n_agents)]
+
+
 def _build(name: str, dim: int, raw: dict, own: dict, kw: dict,
            known_bounds: dict | None = None) -> Task:
     """The task of a builder's output ``raw``, with the common keywords of ``kw``

@@ -11,10 +11,37 @@ depend on a particular controller.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TypedDict
 
 import numpy as np
 
 from .obstacles import ObstacleSet
+
+
+class TaskSpec(TypedDict):
+    """What a policy may know of one agent's task besides its observations: the one
+    definition the env writes (:meth:`Task.agent_spec`, ``env.unwrapped.task_spec``)
+    and every policy reads."""
+
+    index: int                  # the agent's row
+    scenario: str               # scenario name (STT picks its preset by it)
+    dim: int
+    start: np.ndarray           # (dim,) centre s of the start ball
+    start_radius: float         # d_S
+    target: np.ndarray          # (dim,) centre eta of the target ball
+    target_radius: float        # d_T
+    t_c: float                  # prescribed time
+    social: float               # social awareness index s in (0, 1)
+    body_radius: float          # rho
+    order: int                  # 1: velocity input, 2: acceleration input
+    action_low: np.ndarray      # (dim,) action box
+    action_high: np.ndarray
+    dt: float                   # env step (s)
+    sensing_range: float
+    g_min: float                # known bounds (Assumption 2; 1 / 0 / 0 when nominal)
+    f_max: float                # sup ||f||
+    w_max: float                # sup ||w_z(t)||
+    obstacle_speed: float       # bound on every obstacle's speed
 
 
 @dataclass
@@ -44,7 +71,7 @@ class Task:
         return int(self.start.shape[0])
 
     def agent_spec(self, k: int, dt: float, *, g_min: float = 1.0, f_max: float = 0.0,
-                   w_max: float = 0.0) -> dict:
+                   w_max: float = 0.0) -> TaskSpec:
         """The per-agent spec a policy may read (``env.unwrapped.task_spec(agent)``).
 
         ``g_min``, ``f_max`` and ``w_max`` are the *known bounds* of the unknown

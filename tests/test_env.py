@@ -702,3 +702,21 @@ def test_the_env_card_states_the_default_spaces(mod):
     d, K, M = env.unwrapped.dim, env.unwrapped.obs_layout.n_neighbors, env.unwrapped.obs_layout.n_obstacles
     own, token = 3 * d + 2, 2 * d + 2
     assert f"({own} + {token} K + {token} M,)" in card and int(obs) == own + token * (K + M)
+
+
+@pytest.mark.parametrize("mod", [nav2d_v0, nav3d_v0])
+def test_the_task_spec_is_the_one_typed_definition(mod):
+    """env.unwrapped.task_spec(agent) and scenarios.specs write exactly the keys of
+    stt_env.task.TaskSpec, with the declared Python types."""
+    import typing
+
+    from stt_env.task import TaskSpec
+    env = mod.parallel_env(scenario="random_swap", n_agents=3, dynamics="randomized")
+    env.reset(seed=1)
+    hints = typing.get_type_hints(TaskSpec)
+    for spec in (env.unwrapped.task_spec("agent_1"),
+                 scenarios.specs("random_swap", dim=env.unwrapped.dim, n_agents=3)[1]):
+        assert set(spec) == set(hints)
+        for key, kind in hints.items():
+            assert isinstance(spec[key], kind), (key, type(spec[key]), kind)
+    assert env.unwrapped.task_spec("agent_1")["g_min"] < 1.0     # the known bounds are written

@@ -8,7 +8,18 @@ import warnings
 import numpy as np
 import pytest
 
-from policies.stt import STTConfig, STTPolicy, check_assumptions, swap_circle_tasks, swap_cube_tasks
+from policies.stt import STTConfig, STTPolicy, check_assumptions
+from stt_env.scenarios import specs
+
+
+def swap_circle_tasks(**kw):
+    """The paper's 2D study as the env publishes it (one source: stt_env.scenarios)."""
+    return specs("swap_circle", **kw)
+
+
+def swap_cube_tasks():
+    return specs("swap_cube")
+
 
 class FakeLayout:
     """pos, vel, target_offset, time_to_go, social, nbr (K), obs (M)."""
@@ -134,7 +145,7 @@ def test_swap_cube_order2():
 
 def test_auto_rule_with_static_obstacles_and_layout_only():
     """Unknown scenario -> auto rule; policy built from layout + agent names only."""
-    tasks = swap_circle_tasks(n=4, radius=4.0, target_radius=1.0, body_radius=0.15)
+    tasks = swap_circle_tasks(n_agents=4, circle_radius=4.0, ball_radius=1.0, body_radius=0.15)
     for tk in tasks:
         tk["scenario"] = "custom"
         tk["sensing_range"] = 3.0

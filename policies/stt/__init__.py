@@ -12,7 +12,7 @@ from stt_env.jitcache import guard as _guard
 # covers one file); listed here so a split of it stays guarded (stt_env/jitcache.py)
 _guard([_Path(__file__).with_name("kernels.py")])
 
-from .config import PRESETS, STTConfig, swap_circle_tasks, swap_cube_tasks  # noqa: E402
+from .config import PRESETS, STTConfig  # noqa: E402
 from .control import ControlResult, stt_control  # noqa: E402
 from .feasibility import Feasibility, feasibility  # noqa: E402
 from .policy import STTDiagnostics, STTPolicy, check_assumptions  # noqa: E402
@@ -20,7 +20,7 @@ from .tubes import (Obstacles, StepReport, TubeParams, TubeSystem,  # noqa: E402
                     pairwise_shares, step_tubes)
 
 __all__ = [
-    "STTConfig", "PRESETS", "swap_circle_tasks", "swap_cube_tasks",
+    "STTConfig", "PRESETS",
     "ControlResult", "stt_control", "Feasibility", "feasibility",
     "STTPolicy", "STTDiagnostics", "check_assumptions",
     "Obstacles", "StepReport", "TubeParams", "TubeSystem", "pairwise_shares", "step_tubes",

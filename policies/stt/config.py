@@ -18,7 +18,7 @@ import numpy as np
 
 from stt_env.feasibility import TUBE_SHARE, authority, tube_limits
 
-__all__ = ["STTConfig", "PRESETS", "swap_circle_tasks", "swap_cube_tasks"]
+__all__ = ["STTConfig", "PRESETS"]
 
 _PER_AGENT = ("h1", "h2", "h3", "hhat2", "hhat3", "r_min", "r_max", "nu", "b",
               "kappa1", "kappa2", "p", "q", "mu")
@@ -330,47 +330,3 @@ PRESETS = {
     "swap_cube": STTConfig.swap_cube,
     "arena": STTConfig.arena,
 }
-
-
-# --------------------------------------------------------------------------
-# the paper's tasks without an env (tests, benchmarks)
-# --------------------------------------------------------------------------
-def _task(index, start, target, t_c, social, *, scenario, order, d_s, d_t, body_radius,
-          action_bound, dt, sensing_range):
-    dim = len(start)
-    return {
-        "index": index, "start": np.asarray(start, float), "start_radius": d_s,
-        "target": np.asarray(target, float), "target_radius": d_t, "t_c": float(t_c),
-        "social": float(social), "body_radius": body_radius, "order": order,
-        "action_low": -np.full(dim, action_bound), "action_high": np.full(dim, action_bound),
-        "dt": dt, "dim": dim, "scenario": scenario, "sensing_range": sensing_range,
-    }
-
-
-def swap_circle_tasks(n=8, radius=8.0, target_radius=1.2, body_radius=0.2,
-                      action_bound=6.0, dt=0.02):
-    """Paper 2D study: agent k at angle 2 pi k/n swaps to the antipode,
-    t_c,k = 5 + (k-1) s, s = 0.1 for agents 1 and 5, else 0.99."""
-    tasks = []
-    for k in range(n):
-        angle = 2.0 * math.pi * k / n
-        start = radius * np.array([math.cos(angle), math.sin(angle)])
-        social = 0.1 if k in (0, 4) else 0.99
-        tasks.append(_task(k, start, -start, 5.0 + k, social, scenario="swap_circle", order=1,
-                           d_s=target_radius, d_t=target_radius, body_radius=body_radius,
-                           action_bound=action_bound, dt=dt, sensing_range=4.0))
-    return tasks
-
-
-def swap_cube_tasks(side=8.0, target_radius=1.2, body_radius=0.2, action_bound=4.0, dt=0.02):
-    """Paper 3D study: 8 UAVs at the cube corners swap diagonally (order 2),
-    t_c = 20 s for agent 1, 25 s others, s = 0.1 for agents 1 and 5."""
-    corners = [np.array([x, y, z], float) * side for x in (0, 1) for y in (0, 1) for z in (0, 1)]
-    tasks = []
-    for k, corner in enumerate(corners):
-        social = 0.1 if k in (0, 4) else 0.99
-        tasks.append(_task(k, corner, side - corner, 20.0 if k == 0 else 25.0, social,
-                           scenario="swap_cube", order=2, d_s=target_radius, d_t=target_radius,
-                           body_radius=body_radius, action_bound=action_bound, dt=dt,
-                           sensing_range=4.0))
-    return tasks
