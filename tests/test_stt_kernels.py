@@ -1,4 +1,4 @@
-"""The compiled STT kernels (policies/stt/kernels.py) against the slow oracles
+"""The compiled STT kernels (policies/stt/kernels/) against the slow oracles
 (tubes_reference.py, control_reference.py), and the neighbour search: a uniform
 grid gives bitwise the same results as all pairs."""
 from __future__ import annotations

@@ -8,9 +8,9 @@ from pathlib import Path as _Path
 
 from stt_env.jitcache import guard as _guard
 
-# every jitted function of the policy lives in kernels.py (numba's own cache key
-# covers one file); listed here so a split of it stays guarded (stt_env/jitcache.py)
-_guard([_Path(__file__).with_name("kernels.py")])
+# the compiled kernels call each other across the files of kernels/: numba's own
+# cache key covers one file, the guard all of them (stt_env/jitcache.py)
+_guard(sorted((_Path(__file__).parent / "kernels").glob("*.py")))
 
 from .config import PRESETS, STTConfig  # noqa: E402
 from .control import ControlResult, stt_control  # noqa: E402

@@ -14,7 +14,7 @@ into the action box (stage 1 keeps its direction); and every step reports
 which agents left their tube / funnel or were saturated.  The controller uses
 only y, x2, the tube and its own gains: never f, g or w.
 
-The arithmetic lives once, in ``kernels.py`` (``stage1``, ``stage2_coord``,
+The arithmetic lives once, in ``kernels/control.py`` (``stage1``, ``stage2_coord``,
 ``box_scale``, ``control_one``); the functions here are array wrappers with the
 historical signatures.  ``control_reference.py`` is the per-agent oracle.
 """
@@ -26,8 +26,8 @@ import numpy as np
 
 from . import kernels as K
 
-__all__ = ["ControlResult", "transformed_error", "stage1_velocity", "velocity_funnel",
-           "stage2_control", "scale_into_box", "clip_into_box", "stt_control"]
+__all__ = ["ControlResult", "stage1_velocity", "velocity_funnel",
+           "stage2_control", "scale_into_box", "stt_control"]
 
 
 class ControlResult(NamedTuple):
@@ -51,13 +51,6 @@ def _rows(a, n, dim):
     if a.ndim <= 1:
         a = np.broadcast_to(a.reshape(-1, 1) if a.ndim == 1 else a, (n, dim))
     return np.ascontiguousarray(np.broadcast_to(a, (n, dim)))
-
-
-def transformed_error(e, delta):
-    """eps = ln((1 + e)/(1 - e)) with e clipped to |e| <= 1 - delta (docs/decisions.md #6)."""
-    e = np.asarray(e, dtype=np.float64)
-    eps, clipped = K.transformed_kernel(np.ascontiguousarray(e.reshape(-1)), float(delta))
-    return eps.reshape(e.shape)[()], clipped.reshape(e.shape)[()]
 
 
 def stage1_velocity(y, centre, radius, body_radius, kappa1, dt, delta=1e-3):
@@ -102,11 +95,6 @@ def scale_into_box(u, low, high):
     """
     u = _f64(u)
     return K.box_kernel(u, _f64(np.broadcast_to(low, u.shape)), _f64(np.broadcast_to(high, u.shape)))
-
-
-def clip_into_box(u, low, high):
-    clipped = np.clip(u, low, high)
-    return clipped, np.any(clipped != u, axis=1)
 
 
 def pack_control_params(order, body_radius, kappa1, kappa2, velocity_limit, n,

@@ -11,7 +11,7 @@ Shapes: ``n`` agents, ``d`` in {2, 3}, ``M`` obstacle slots per agent.  Every
 agent senses its own obstacles, so obstacles come as per-agent padded arrays
 ``(n, M, d)`` with radii ``(n, M)`` and a boolean mask ``(n, M)``.
 
-The mathematics itself lives once, in the compiled kernels of ``kernels.py``
+The mathematics itself lives once, in the compiled kernels of ``kernels/``
 (scalar helpers in the paper's notation, loops over agents and neighbour
 pairs, a uniform-grid neighbour search for large n).  The functions here are
 thin array wrappers over those kernels with the historical signatures (a
@@ -44,14 +44,11 @@ __all__ = [
     "goal_step_exact",
     "repulsion_velocity",
     "obstacle_slide_sign",
-    "centre_velocity",
     "centre_shares",
     "step_tubes",
     "safety_gaps",
     "tube_radii_at",
-    "cap_speed",
     "agent_distance_shares",
-    "goal_velocity",
     "SLIDE_TOL",
 ]
 
@@ -226,12 +223,6 @@ def _obstacle_arrays(obstacles: Obstacles):
             np.ascontiguousarray(obstacles.mask, dtype=np.bool_))
 
 
-def _geometry_arrays(geom: Geometry):
-    return (_f64(geom.agent_dist), K.pad3(geom.agent_unit), _f64(geom.obs_dist),
-            K.pad3(geom.obs_unit), _f64(geom.obs_radius),
-            np.ascontiguousarray(geom.obs_mask, dtype=np.bool_))
-
-
 # --------------------------------------------------------------------------
 # social interaction function (eq. SIF, docs/decisions.md #1)
 # --------------------------------------------------------------------------
@@ -376,11 +367,6 @@ def tangential(m):
     return K.tangential_kernel(rows, dim)[:, :dim].reshape(m.shape)
 
 
-def goal_velocity(centres, t, params: TubeParams):
-    """gamma_k of eq. goal: h1 t_c/(t_c - t) (eta - c) before t_c, 0 after."""
-    return K.goal_velocity_kernel(_f64(centres), float(t), params._packed, _f64(params.target))
-
-
 def goal_step_exact(centres, t, dt, params: TubeParams):
     """Exact flow of eq. goal over [t, t + dt] (docs/decisions.md #2).
 
@@ -433,24 +419,9 @@ def centre_shares(phi, t, params: TubeParams):
     return phi * (t < params.t_c)[:, None]
 
 
-def centre_velocity(centres, t, params: TubeParams, obstacles: Obstacles):
-    """Right-hand side of eq. cen_dynamic (for analysis/plots; stepping uses
-    the exact goal flow instead of this velocity's goal part)."""
-    geom = geometry(centres, obstacles)
-    phi = pairwise_shares(params.social, params.t_c, t, params.b, params.literal_sif)
-    return goal_velocity(centres, t, params) + repulsion_velocity(
-        geom, params, centre_shares(phi, t, params), params.target - np.asarray(centres, float))
-
-
 # --------------------------------------------------------------------------
 # discrete-time stepping (docs/decisions.md #2, #3)
 # --------------------------------------------------------------------------
-def cap_speed(velocity, cap):
-    """Scale each row of ``velocity`` (n, d) down to norm <= cap (n,)."""
-    velocity = _f64(velocity)
-    return K.cap_speed_kernel(velocity, _vec(cap, velocity.shape[0]))
-
-
 def step_tubes(centres, t: float, dt: float, params: TubeParams, obstacles: Obstacles,
                substeps: int = 1, neighbour_search: str = "auto", velocities=None):
     """Advance all tube centres from t to t + dt (obstacles frozen over the step).
