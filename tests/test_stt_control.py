@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -96,3 +97,25 @@ def test_single_integrator_with_unknown_gain_stays_in_moving_tube(gain, disturba
         worst = max(worst, res.body_error[0])
         y = y + DT * (gain * res.action + disturbance)
     assert worst < 1.0
+
+
+@pytest.mark.parametrize("g_min, f_max, w_max", [(1.0, 0.0, 0.0), (0.5, 0.52, 0.3)])
+def test_order2_gains_follow_the_documented_rules(g_min, f_max, w_max):
+    """docs/decisions.md #10, derived here from the task: G2 dt = 0.2, q = 2 A / G2 with
+    A = g_min u_max - f_max - w_max, p = 1.2 q, the outer loop G1 = g_min G2 / 5
+    (kappa1 = G1 / ln 3), kappa2 = G2 q^2 ln3-normalised (G2 = 11.7 kappa2 / q^2)."""
+    import math as _m
+
+    from policies.stt import STTConfig
+    u_max, dt = 3.0, 0.02
+    tasks = [dict(start=np.zeros(3), target=np.array([8.0, 0, 0]), start_radius=1.0,
+                  target_radius=1.0, t_c=20.0, social=0.5, body_radius=0.15, order=2,
+                  action_low=-np.full(3, u_max), action_high=np.full(3, u_max), dt=dt,
+                  g_min=g_min, f_max=f_max, w_max=w_max)]
+    cfg = STTConfig.auto(tasks).resolve(tasks)
+    A = g_min * u_max - f_max - w_max
+    G2 = 0.2 / dt
+    q = 2.0 * A / G2
+    assert cfg.q[0] == pytest.approx(q) and cfg.p[0] == pytest.approx(1.2 * q)
+    assert cfg.kappa1[0] == pytest.approx(g_min * G2 / 5.0 / _m.log(3.0))
+    assert 11.72 * cfg.kappa2[0] / cfg.q[0] ** 2 == pytest.approx(G2, rel=1e-3)

@@ -450,3 +450,42 @@ def test_sub_step_displacement_cap_is_half_r_min_as_documented():
         c = new
     assert max(moved) <= cap + 1e-12
     assert max(moved) > 0.99 * cap                        # it binds: the flow wanted more
+
+
+@pytest.mark.parametrize("order, g_min, f_max, w_max", [(1, 1.0, 0.0, 0.0), (1, 0.5, 0.4, 0.3),
+                                                         (2, 1.0, 0.0, 0.0), (2, 0.5, 0.4, 0.3)])
+def test_tube_speed_and_acceleration_caps_follow_the_documented_rules(order, g_min, f_max, w_max):
+    """docs/decisions.md #9, derived here from the task (not from the parameter object):
+    A = g_min u_max - f_max - w_max; order 1: |c'| <= A / 2; order 2: |c''| <= A / 2
+    and |c'| <= 4 L / t_c (L the travel).  A lone tube with a short t_c runs into the
+    caps: they hold at every sub-step and they bind (it reaches 95 % of them)."""
+    u_max, L = 3.0, 12.0
+    t_c = 0.8 * L / (0.5 * (g_min * u_max - f_max - w_max)) if order == 1 else 6.0
+    tasks = [dict(start=np.zeros(2), target=np.array([L, 0.0]), start_radius=1.0,
+                  target_radius=1.0, t_c=t_c, social=0.5, body_radius=0.1, order=order,
+                  action_low=-np.full(2, u_max), action_high=np.full(2, u_max), dt=0.02,
+                  g_min=g_min, f_max=f_max, w_max=w_max)]
+    A = g_min * u_max - f_max - w_max                     # the documented rule
+    speed_cap = 0.5 * A if order == 1 else 4.0 * L / t_c
+    accel_cap = math.inf if order == 1 else 0.5 * A
+    cfg = STTConfig.auto(tasks).resolve(tasks)
+    params = cfg.tube_params(tasks)
+    h = 0.02 / cfg.substeps
+    c, v = np.zeros((1, 2)), np.zeros((1, 2))
+    speeds, accels = [], []
+    for i in range(int(t_c / 0.02)):
+        new, rep = T.step_tubes(c, 0.02 * i, 0.02, params, T.Obstacles.empty(1, 2),
+                                substeps=cfg.substeps, velocities=v)
+        speeds.append(float(np.linalg.norm(rep.velocities)))
+        accels.append(float(np.linalg.norm(rep.velocities - v)) / 0.02)   # >= the per-sub-step one / substeps
+        c, v = new, rep.velocities
+    assert max(speeds) <= speed_cap * (1 + 1e-9)
+    assert max(speeds) >= 0.95 * speed_cap or max(accels) >= 0.95 * accel_cap
+    if order == 2:
+        # over an env step the velocity changes by at most the cap x dt (the sub-steps add up)
+        assert max(accels) <= accel_cap * (1 + 1e-9)
+        # and a tube handed 3 x the speed cap is brought down to it at once
+        fast = np.array([[3.0 * speed_cap, 0.0]])
+        _, rep = T.step_tubes(np.zeros((1, 2)), 0.0, 0.02, params, T.Obstacles.empty(1, 2),
+                              substeps=cfg.substeps, velocities=fast)
+        assert 0.95 * speed_cap <= np.linalg.norm(rep.velocities) <= speed_cap * (1 + 1e-9)

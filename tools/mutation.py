@@ -37,7 +37,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-COPY = ("stt_env", "policies", "train", "tests", "pyproject.toml")
+COPY = ("stt_env", "policies", "stt_apps", "train", "tools", "tests", "pyproject.toml")
 FAST = ("-m", "not slow", "-x", "-q", "-p", "no:cacheprovider")
 
 # the targeted tests first: with -x the run stops at the first failure
@@ -74,18 +74,52 @@ PLANTED = [
            "self.dynamics = Dynamics(n, d, order, self.dynamics_kind,"
            " rng=np.random.default_rng(self._np_random_seed),", ENV_TESTS,
            "randomized dynamics drawn from the same seed in every episode"),
-    Mutant("reach-paid-every-step", "stt_env/env.py",
-           '"reach": wts["reach"] * first_entry', '"reach": wts["reach"] * inside', ENV_TESTS,
+    Mutant("reach-paid-every-step", "stt_env/rewards.py",
+           '"reach": weights["reach"] * first_entry', '"reach": weights["reach"] * inside', ENV_TESTS,
            "reach reward paid on every step inside the target"),
-    Mutant("late-from-2-t_c", "stt_env/env.py",
-           "late = (~inside) & (self.t >= task.t_c)", "late = (~inside) & (self.t >= 2 * task.t_c)",
+    Mutant("late-from-2-t_c", "stt_env/rewards.py",
+           "late = (~inside) & (t >= t_c)", "late = (~inside) & (t >= 2 * t_c)",
            ENV_TESTS, "late penalty starting at 2 t_c instead of t_c"),
 ]
 
-# Mutants of the compiled kernels of stt_env (mutmut does not mutate decorated
-# functions, so nothing of them is in its score). The STT controller's kernels
-# (policies/stt) are being rewritten and are not listed yet.
+STT_TESTS = ("tests/test_stt_kernels.py", "tests/test_stt_tubes.py", "tests/test_stt_control.py",
+             "tests/test_stt_feasibility.py", "tests/test_stt_policy.py")
+
+# Mutants of the compiled kernels (mutmut does not mutate decorated functions, so
+# nothing of them is in its score): stt_env's sensing and grid, and the STT
+# controller's kernels (policies/stt/kernels/), plausible slips in each concern.
 KERNELS = [
+    Mutant("stt-limiter-removes-whole-excess-twice", "policies/stt/kernels/scalar.py",
+           "                excess = approach - allow\n", "                excess = 2.0 * (approach - allow)\n",
+           STT_TESTS, "the gap limiter removes twice the excess closing component"),
+    Mutant("stt-limiter-ignores-tangential-rows", "policies/stt/kernels/scalar.py",
+           "            if approach > allow:\n                excess",
+           "            if approach > allow + 1.0:\n                excess", STT_TESTS,
+           "the gap limiter lets a tube close 1 m beyond its allowance"),
+    Mutant("stt-accel-cap-ignored-after-limiter", "policies/stt/kernels/scalar.py",
+           "        if dv <= reach * (1.0 + 1e-9):\n            break",
+           "        if True:\n            break", STT_TESTS,
+           "the acceleration cap is not restored after the gap limiter"),
+    Mutant("stt-braking-allowance-without-fraction", "policies/stt/kernels/scalar.py",
+           "reach = h * math.sqrt(2.0 * brake * fraction * g)",
+           "reach = h * math.sqrt(2.0 * brake * g)", STT_TESTS,
+           "the braking-aware allowance uses the whole gap instead of its fraction"),
+    Mutant("stt-goal-braking-off", "policies/stt/kernels/scalar.py",
+           "    if along <= allow:\n        return dx, dy, dz, False",
+           "    if True:\n        return dx, dy, dz, False", STT_TESTS,
+           "no goal braking: a held-back tube overshoots its target"),
+    Mutant("stt-feedforward-dropped", "policies/stt/kernels/control.py",
+           "        r2[k, i] += lam * ff[k, i]", "        r2[k, i] += 0.0 * ff[k, i]", STT_TESTS,
+           "stage 1 without the tube-velocity feed-forward"),
+    Mutant("stt-brake-correction-unbounded", "policies/stt/kernels/control.py",
+           "    cap = math.sqrt(2.0 * brake * distance)", "    cap = 1e9", STT_TESTS,
+           "the order-2 correction is not capped to what the robot can brake"),
+    Mutant("stt-stage1-error-sign", "policies/stt/kernels/control.py",
+           "r2[k, i] = -gain * (y[k, i] - c[k, i])", "r2[k, i] = gain * (y[k, i] - c[k, i])", STT_TESTS,
+           "stage 1 pushes away from the tube centre"),
+    Mutant("stt-shares-sum-to-half", "policies/stt/kernels/scalar.py",
+           "        return w_k / total\n", "        return w_k / total * 0.5\n", STT_TESTS,
+           "the SIF pair shares sum to one half"),
     Mutant("sense-social-share-swapped", "stt_env/sensing.py",
            "discomfort[i] += social[i] / (social[i] + social[j])",
            "discomfort[i] += social[j] / (social[i] + social[j])", SENSING_TESTS,
