@@ -66,7 +66,8 @@ def test_trajectory_through_t_c_matches_oracle(dim):
 @pytest.mark.parametrize("seed", range(5))
 def test_control_matches_oracle(order, dim, seed):
     """eq. Control_ras with every safeguard: inside, near and outside the tube,
-    r below the body radius, saturated boxes, order 2 with a velocity limit."""
+    r below the body radius, saturated boxes, order 2 with a velocity limit and the
+    correction brake."""
     rng = np.random.default_rng(100 * seed + dim + (0 if order == "mixed" else order))
     n = 12
     orders = (rng.integers(1, 3, n) if order == "mixed" else np.full(n, order))
@@ -84,8 +85,10 @@ def test_control_matches_oracle(order, dim, seed):
     args = (orders, y, x2, centre, radius, rho, float(rng.uniform(0, 5)), 0.02, -bound, bound,
             rng.uniform(0.5, 30.0, n), rng.uniform(0.5, 10.0, n), p, q, mu, 1e-3,
             rng.uniform(0.5, 5.0, n))
-    fast = stt_control(*args)
-    slow = control_reference(*args)
+    # order 2's correction brake (decision 12): binding for some agents, absent for others
+    kw = {"brake": np.where(rng.random(n) < 0.5, np.inf, rng.uniform(0.05, 2.0, n))}
+    fast = stt_control(*args, **kw)
+    slow = control_reference(*args, **kw)
     for key in ("action", "r2", "error_ratio", "body_error"):
         np.testing.assert_allclose(getattr(fast, key), slow[key], atol=TOL, rtol=1e-12)
     for key in ("left_tube", "left_funnel", "saturated", "overshoot_limited"):
