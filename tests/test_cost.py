@@ -90,3 +90,15 @@ def test_cost_weights_are_checked():
     with pytest.raises(ValueError, match="safety_margin"):
         nav2d_v0.parallel_env(scenario="random_swap", safety_margin=0.0)
     assert set(DEFAULT_COST_WEIGHTS) == {"contact", "clearance", "late"}
+
+
+def test_clearance_cost_is_capped_at_its_weight_when_bodies_overlap():
+    """stt_env.rewards.cost_terms: the clearance component runs from 0 at the margin to
+    its weight at contact, and stays at the weight for an overlap (negative clearance)."""
+    from stt_env.rewards import cost_terms
+    weights = {"contact": 1.0, "clearance": 2.0, "late": 0.5}
+    clearance = np.array([0.2, 0.1, 0.05, 0.0, -0.05, -1.0])
+    terms = cost_terms(weights, 1.0, np.full(6, 5.0), np.ones(6, bool), np.zeros(6, bool),
+                       clearance, 0.1)
+    np.testing.assert_allclose(terms["cost_clearance"], [0.0, 0.0, 1.0, 2.0, 2.0, 2.0])
+    np.testing.assert_allclose(terms["cost"], terms["cost_clearance"])

@@ -200,3 +200,30 @@ def test_g_span_and_g_skew_reach_the_dynamics():
     env.reset(seed=0)
     _, g = env.unwrapped.dynamics.f_g(np.random.default_rng(0).normal(size=(3, 2)))
     np.testing.assert_array_equal(g, np.broadcast_to(0.7 * np.eye(2), g.shape))
+
+
+# one clearly wrong value per env keyword: the error names exactly that keyword (as a
+# word, in its own case), so a message naming the wrong keyword is a failure
+_BAD_KEYWORDS = [
+    ("dim", 4), ("dt", 0.0), ("substeps", 0), ("max_cycles", 0), ("dynamics", "wild"),
+    ("g_min", -1.0), ("g_span", -1.0), ("g_skew", -1.0), ("f_max", -1.0), ("disturbance", -1.0),
+    ("obs_neighbors", -1), ("obs_obstacles", -1), ("reward_weights", {"bogus": 1.0}),
+    ("comfort_distance", -1.0), ("cost_weights", {"contact": -1.0}), ("safety_margin", 0.0),
+    ("terminate_on_collision", "yes"), ("step_infos", "some"), ("render_mode", "window"),
+    ("render_size", (0, 480)), ("render_size", (480, 8193)),
+]
+
+
+@pytest.mark.parametrize("keyword, value", _BAD_KEYWORDS)
+def test_a_bad_keyword_is_named_exactly_in_its_error(keyword, value):
+    import re
+
+    from stt_env.env import NavEnv
+    with pytest.raises((ValueError, TypeError)) as err:
+        NavEnv("random_swap", **{keyword: value})
+    assert re.search(rf"(?<![A-Za-z_]){keyword}(?![A-Za-z_])", str(err.value)), str(err.value)
+
+
+def test_render_size_accepts_its_documented_extremes():
+    from stt_env.env import NavEnv
+    assert NavEnv("random_swap", render_size=(1, 8192)).render_size == (1, 8192)
