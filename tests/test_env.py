@@ -720,3 +720,24 @@ def test_the_task_spec_is_the_one_typed_definition(mod):
         for key, kind in hints.items():
             assert isinstance(spec[key], kind), (key, type(spec[key]), kind)
     assert env.unwrapped.task_spec("agent_1")["g_min"] < 1.0     # the known bounds are written
+
+
+def test_reset_infos_hold_the_start_state_with_the_step_types():
+    """At reset the flat infos carry INFO_KEYS with the start state, typed as at a step:
+    collided / action_clipped False (bools), in_target as entered (bool), the
+    clearances of the start layout (not zeros), the rewards and costs 0."""
+    from stt_env.env import INFO_KEYS
+    env = nav2d_v0.parallel_env(scenario="random_swap", n_agents=3)
+    _, infos = env.reset(seed=0)
+    geom, entered = env.unwrapped._geom, env.unwrapped.entered.copy()
+    _, _, _, _, after = env.step({a: np.zeros(2) for a in env.agents})
+    for k, a in enumerate(env.possible_agents):
+        info = infos[a]
+        assert tuple(info) == INFO_KEYS
+        assert info["collided"] is False and info["action_clipped"] is False
+        assert info["in_target"] is bool(entered[k])
+        assert type(info["in_target"]) is type(after[a]["in_target"]) is bool
+        assert info["clearance_agents"] == pytest.approx(float(geom.clearance_aa[k])) and \
+            info["clearance_agents"] > 0
+        assert info["clearance_obstacles"] == float(geom.clearance_ao[k])
+        assert info["reward_progress"] == 0.0 and info["cost"] == 0.0 and info["t"] == 0.0

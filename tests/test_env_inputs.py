@@ -205,7 +205,7 @@ def test_g_span_and_g_skew_reach_the_dynamics():
 # one clearly wrong value per env keyword: the error names exactly that keyword (as a
 # word, in its own case), so a message naming the wrong keyword is a failure
 _BAD_KEYWORDS = [
-    ("dim", 4), ("dt", 0.0), ("substeps", 0), ("max_cycles", 0), ("dynamics", "wild"),
+    ("dim", 4), ("dim", 2.5), ("dt", 0.0), ("substeps", 0), ("max_cycles", 0), ("dynamics", "wild"),
     ("g_min", -1.0), ("g_span", -1.0), ("g_skew", -1.0), ("f_max", -1.0), ("disturbance", -1.0),
     ("obs_neighbors", -1), ("obs_obstacles", -1), ("reward_weights", {"bogus": 1.0}),
     ("comfort_distance", -1.0), ("cost_weights", {"contact": -1.0}), ("safety_margin", 0.0),

@@ -34,7 +34,8 @@ def test_action_for_an_unknown_agent_is_refused_and_state_unchanged(mod, scenari
     env.step(_zero(env))
     before = _state(env)
     actions = {**_zero(env), "agent_99": np.zeros(env.unwrapped.dim, np.float32)}
-    with pytest.raises(ValueError, match="agent_99.*not alive.*not an agent of this env"):
+    with pytest.raises(ValueError, match=r"agent_99.*not alive \(not an agent of this env; "
+                                         r"possible agents: agent_0 \.\. agent_2\)"):
         env.step(actions)
     _assert_same(before, _state(env))
     with pytest.raises(ValueError, match="not alive"):
@@ -58,7 +59,7 @@ def test_action_for_an_agent_whose_episode_ended_is_refused_and_state_unchanged(
     assert env.agents == ["agent_2"], "agents 0 and 1 should have ended at their contact"
     before = _state(env)
     for gone in ("agent_0", "agent_1"):
-        with pytest.raises(ValueError, match=f"{gone}.*its episode ended"):
+        with pytest.raises(ValueError, match=rf"{gone}.*not alive \(its episode ended\)"):
             env.step({"agent_2": np.zeros(2, np.float32), gone: np.zeros(2, np.float32)})
         _assert_same(before, _state(env))
     env.step({"agent_2": np.zeros(2, np.float32)})
@@ -68,7 +69,7 @@ def test_action_for_an_agent_whose_episode_ended_is_refused_and_state_unchanged(
 def test_actions_must_be_a_dict():
     env = nav2d_v0.parallel_env(scenario="swap_circle", n_agents=2)
     env.reset(seed=0)
-    with pytest.raises(TypeError, match="actions must be a dict"):
+    with pytest.raises(TypeError, match=r"actions must be a dict \{agent: action\}, got list$"):
         env.step([np.zeros(2), np.zeros(2)])
 
 
