@@ -391,18 +391,23 @@ def write_report(records: list[dict], plan: Plan, out_dir: Path, wall_seconds: f
                 cell = "–" if r is None else f"{r['act_ms_mean']:.3f} ± {r['act_ms_std']:.3f}"
                 cells.append(cell + (f" [{paper}]" if paper is not None else ""))
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
-    for metric, title in (("success_rate", "Strict TRAS success rate"),
-                          ("collision_free_rate", "Collision-free rate (the paper's success rate)"),
-                          ("deadlock_rate", "Deadlock rate")):
-        lines += ["", f"## {title}", ""]
-        header = "| method | dim | n | " + " | ".join(plan.conditions) + " |"
-        lines += [header, "|---|---:|---:|" + "---:|" * len(plan.conditions)]
-        for m in plan.methods:
+    def rate_table(metric, methods):
+        """One row per (method, dim, n), one column per condition; "–" where not run."""
+        out = ["| method | dim | n | " + " | ".join(plan.conditions) + " |",
+               "|---|---:|---:|" + "---:|" * len(plan.conditions)]
+        for m in methods:
             for d in plan.dims:
                 for n in plan.ns:
                     vals = [by.get((m, d, n, c)) for c in plan.conditions]
-                    lines.append(f"| {m} | {d} | {n} | " + " | ".join(
-                        "–" if v is None else _fmt_pct(v[metric]) for v in vals) + " |")
+                    out.append(f"| {m} | {d} | {n} | " + " | ".join(
+                        "–" if v is None or v[metric] is None else _fmt_pct(v[metric])
+                        for v in vals) + " |")
+        return out
+
+    for metric, title in (("success_rate", "Strict TRAS success rate"),
+                          ("collision_free_rate", "Collision-free rate (the paper's success rate)"),
+                          ("deadlock_rate", "Deadlock rate")):
+        lines += ["", f"## {title}", "", *rate_table(metric, plan.methods)]
     tubed = [m for m in plan.methods
              if any(r["method"] == m and r["certificate_rate"] is not None for r in rows)]
     if tubed:
@@ -410,16 +415,7 @@ def write_report(records: list[dict], plan: Plan, out_dir: Path, wall_seconds: f
                   "Theorem 1 (i)-(iv) and Theorem 2 on the recorded tubes and bodies "
                   "(`stt_apps.evaluation.tube_certificate`): tubes in their targets from t_c on, "
                   "off obstacles, pairwise disjoint, positive radii, every whole body inside "
-                  "its tube.", "",
-                  "| method | dim | n | " + " | ".join(plan.conditions) + " |",
-                  "|---|---:|---:|" + "---:|" * len(plan.conditions)]
-        for m in tubed:
-            for d in plan.dims:
-                for n in plan.ns:
-                    vals = [by.get((m, d, n, c)) for c in plan.conditions]
-                    lines.append(f"| {m} | {d} | {n} | " + " | ".join(
-                        "–" if v is None or v["certificate_rate"] is None
-                        else _fmt_pct(v["certificate_rate"]) for v in vals) + " |")
+                  "its tube.", "", *rate_table("certificate_rate", tubed)]
     lines += ["", "## Arrival time / t_c (mean over arrived agents) and min agent clearance (m)", ""]
     lines += ["| method | dim | n | condition | arrival / t_c | min clearance |", "|---|---:|---:|---|---:|---:|"]
     for r in rows:

@@ -98,8 +98,7 @@ class STTConfig:
                 # acceleration can follow (peak deceleration 6 L / t_c^2)
                 value = np.where(order == 2, 3.0, 1.1) / t_c
             if name in ("kappa1", "kappa2", "p", "q", "mu") and value is None:
-                rule = rule or gains(tasks, np.broadcast_to(
-                    np.asarray(self.r_min, float), (n,)).astype(float))
+                rule = rule or gains(tasks)
                 value = rule[name]
             arr = np.asarray(value, dtype=float)
             if arr.ndim == 1 and arr.shape[0] != n and arr.shape[0] > 1:
@@ -151,8 +150,7 @@ class STTConfig:
         """Per-agent deceleration the order-2 stage-1 correction may count on: the half
         of the authority the tube leaves (1 - TUBE_SHARE); inf for order 1."""
         b = known_bounds(tasks)
-        a = np.maximum(authority(b["u_max"], b["g_min"], b["f_max"], b["w_max"]), 0.0)
-        return np.where(b["order"] == 2, (1.0 - TUBE_SHARE) * a, np.inf)
+        return np.where(b["order"] == 2, (1.0 - TUBE_SHARE) * guaranteed(b), np.inf)
 
     def velocity_caps(self, tasks: Sequence[Mapping[str, Any]]) -> np.ndarray:
         """Per-agent norm cap on the order-2 velocity reference (see ``velocity_cap``):
@@ -165,8 +163,7 @@ class STTConfig:
         speed, _ = self.tube_limits(tasks)
         r_min = np.broadcast_to(np.asarray(self.resolve(tasks).r_min, float), (n,))
         room = np.maximum(r_min - b["rho"], 0.0)
-        return speed + np.sqrt(np.maximum(authority(b["u_max"], b["g_min"], b["f_max"],
-                                                    b["w_max"]), 0.0) * room)
+        return speed + np.sqrt(guaranteed(b) * room)
 
     # ------------------------------------------------------------------
     # presets (paper section "Case Studies")
@@ -224,7 +221,8 @@ class STTConfig:
           far below r_min (proof of Theorem part (iv)).
           r_min = rho + margin + (r_max - rho - margin)/2, i.e. halfway
           between the smallest radius that still holds the body and r_max.
-        * h1: None, i.e. the order rule of ``resolve`` (h1 t_c = 1.1 or 2);
+        * h1: None, i.e. the order rule of ``resolve`` (h1 t_c = 1.1 for order 1,
+          3 for order 2);
           v_goal = 1.5 ||s - eta|| / t_c scales the barrier gains below.
         * h2 = h3: the obstacle term alone moves the centre at 2 v_goal when
           its margin is g* = (r_max - r_min)/4; hhat2 = hhat3 likewise for a
@@ -288,6 +286,13 @@ def known_bounds(tasks: Sequence[Mapping[str, Any]]) -> dict:
             "obstacle_speed": col("obstacle_speed", 0.0), "dt": col("dt", 0.02)}
 
 
+def guaranteed(bounds: dict) -> np.ndarray:
+    """The authority g_min u_max - f_max - w_max of ``known_bounds`` output, floored
+    at 0 (stt_env.feasibility.authority: an infeasible task has none)."""
+    return np.maximum(authority(bounds["u_max"], bounds["g_min"], bounds["f_max"],
+                                bounds["w_max"]), 0.0)
+
+
 # discrete-time loop gains per step: G dt at the normalised error 1/2
 INNER_GAIN_DT = 0.2      # order-2 velocity loop (nominal g = I)
 OUTER_GAIN_DT = 0.25     # order-1 position loop
@@ -295,7 +300,7 @@ INNER_OVER_OUTER = 5.0   # order 2: the position loop this much slower than g_mi
 FUNNEL_START = 1.2       # order 2: gamma(0) = p = FUNNEL_START q (robots start at rest on their tubes)
 
 
-def gains(tasks: Sequence[Mapping[str, Any]], r_min) -> dict:
+def gains(tasks: Sequence[Mapping[str, Any]]) -> dict:
     """Controller gains from the actuator bounds and dt (docs/decisions.md #10).
 
     Near the normalised error e = 1/2 the stage-1 law r2 = -kappa1 eps (y - c) is a

@@ -12,15 +12,15 @@ reason):
 1. authority A = g_min u_max - f_max - w_max > 0 (the input can always beat the
    drift and the disturbance, in any direction);
 2. t_c >= t_min: the shortest prescribed time a tube the agent can follow needs
-   (stt_env.feasibility.min_prescribed_time: order 1 (1 + detour) L / (A/3),
-   order 2 (1 + detour) 2 sqrt(L / (A/3)));
+   (stt_env.feasibility.min_prescribed_time: order 1 (1 + detour) L / (A/2),
+   order 2 (1 + detour) sqrt(6 L / (A/2)));
 3. obstacles no faster than the tube: obstacle speed <= the tube speed cap
-   (order 1, A/3) or <= sqrt((A/3) r_max) (order 2: the speed from which the
+   (order 1, A/2) or <= sqrt((A/2) r_max) (order 2: the speed from which the
    tube still brakes within r_max).
 
 These are sufficient conditions of our discrete-time design with its margins
-(a third of the authority for the tube, 25 % time for detours), not necessary
-ones: a task may still succeed below t_min.
+(TUBE_SHARE = 1/2 of the authority for the tube, DETOUR = 1: as much time again
+for detours), not necessary ones: a task may still succeed below t_min.
 """
 from __future__ import annotations
 
