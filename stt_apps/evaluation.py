@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .metrics import act_times
+
 
 @dataclass
 class EpisodeResult:
@@ -67,9 +69,7 @@ class EpisodeResult:
     def to_json(self) -> dict:
         out = {"scenario": self.scenario, "policy": self.policy, "seed": self.seed, "dt": self.dt,
                "summary": self.summary,
-               "act_ms_mean": float(self.steady_act_ms().mean()) if self.act_seconds.size else None,
-               "act_ms_std": float(self.steady_act_ms().std()) if self.act_seconds.size else None,
-               "first_act_ms": float(1e3 * self.act_seconds[0]) if self.act_seconds.size else None,
+               **act_times(self),
                "certificate": self.certificate, "policy_diagnostics": self.policy_diagnostics}
         return jsonable(out)
 

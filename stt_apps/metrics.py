@@ -33,6 +33,17 @@ from __future__ import annotations
 import numpy as np
 
 
+def act_times(result) -> dict:
+    """``act_ms_mean``, ``act_ms_std`` (the first call excluded) and ``first_act_ms``
+    of a recorded episode (``None`` without any call)."""
+    steady = result.steady_act_ms()
+    return {
+        "act_ms_mean": float(steady.mean()) if steady.size else None,
+        "act_ms_std": float(steady.std()) if steady.size else None,
+        "first_act_ms": float(1e3 * result.act_seconds[0]) if result.act_seconds.size else None,
+    }
+
+
 def episode_metrics(result, target, target_radius) -> dict:
     """The quantities above for one recorded episode
     (:class:`~stt_apps.evaluation.EpisodeResult`); ``target (n, d)`` and
@@ -47,7 +58,6 @@ def episode_metrics(result, target, target_radius) -> dict:
 
     final_in = np.linalg.norm(result.positions[-1] - np.asarray(target, float), axis=1) \
         <= np.asarray(target_radius, float)
-    steady = result.steady_act_ms()
     return {
         "success": bool(s["success"]),
         "collision_free": bool(s["collision_free"]),
@@ -60,7 +70,5 @@ def episode_metrics(result, target, target_radius) -> dict:
         "deadlock": bool(s["collision_free"] and not final_in.all()),
         "min_clearance_agents": float(s["min_clearance_agents"]),
         "min_clearance_obstacles": float(s["min_clearance_obstacles"]),
-        "act_ms_mean": float(steady.mean()) if steady.size else None,
-        "act_ms_std": float(steady.std()) if steady.size else None,
-        "first_act_ms": float(1e3 * result.act_seconds[0]) if result.act_seconds.size else None,
+        **act_times(result),
     }

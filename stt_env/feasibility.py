@@ -23,8 +23,6 @@ STT policy's ``feasibility`` check adds its own conditions on top.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 TUBE_SHARE = 0.5        # fraction of the authority a tube may use (see above)
@@ -64,12 +62,3 @@ def min_prescribed_time(order, distance, u_max, g_min=1.0, f_max=0.0, w_max=0.0,
     with np.errstate(divide="ignore", invalid="ignore"):
         free = np.where(np.asarray(order) == 1, distance / a, np.sqrt(6.0 * distance / a))
     return np.where(a > 0.0, (1.0 + detour) * free, np.inf)
-
-
-def default_t_c(order, distance, u_max, bounds: dict | None, floor: float) -> float:
-    """A scenario's default prescribed time: ``floor`` or, when longer, what the
-    known bounds require (rounded up to 0.1 s)."""
-    b = bounds or {}
-    need = float(np.max(min_prescribed_time(order, distance, u_max, b.get("g_min", 1.0),
-                                            b.get("f_max", 0.0), b.get("w_max", 0.0))))
-    return max(float(floor), math.ceil(need * 10.0) / 10.0)

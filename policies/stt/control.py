@@ -6,7 +6,7 @@ Stage 2 (order-2 agents, per coordinate i):
     gamma(t) = (p - q) e^{-mu t} + q,  e2 = (x2 - r2)/gamma,
     xi2 = 4 / (gamma (1 - e2^2)),  u = -kappa2 xi2 eps2.
 
-Discrete-time safeguards (docs/decisions.md #5, §3.6): the funnel is on r - rho so the
+Discrete-time safeguards (docs/decisions.md #5, #6): the funnel is on r - rho so the
 whole body stays inside the tube; normalised errors are clipped to
 [0, 1 - delta] (never NaN, never real() of a log); stage 1 is saturated so one
 step cannot overshoot the centre (|r2| dt <= ||y - c||); actions are scaled
