@@ -13,9 +13,14 @@ acceleration (order 2) an agent can always produce toward its tube, whatever
 the unknown f, g, w are.  A tube may use ``TUBE_SHARE`` = 1/2 of it; the rest
 is the controller's margin to correct errors and to follow the tube's shrinking
 radius (eq. rad_agent; the braking-aware gap limiter keeps tubes from closing
-on each other at full speed).  ``DETOUR`` = 1 doubles the free-run time for
-the manoeuvres around other tubes: with less, tubes that meet in the middle
-of an antipodal swap arrived late (measured in docs/feasibility.md).
+on each other at full speed).  ``DETOUR`` is the time allowance for the
+manoeuvres around other tubes, relative to the free run, per input order:
+order 1 (velocity input) 1, which doubles the free-run time; with less, tubes
+that meet in the middle of an antipodal swap arrived late.  Order 2
+(acceleration input) 1.5: a tube held back by avoidance must rebuild its speed
+and then brake onto its target within the acceleration cap, and with 1 the
+late tubes of crowded 3D swaps overshot their targets at t_c (Theorem 1 (i);
+measured in docs/feasibility.md).
 
 Scenarios use these to give defaults that a bounded controller can meet; the
 STT policy's ``feasibility`` check adds its own conditions on top.
@@ -26,7 +31,7 @@ from __future__ import annotations
 import numpy as np
 
 TUBE_SHARE = 0.5        # fraction of the authority a tube may use (see above)
-DETOUR = 1.0            # time allowance for avoidance manoeuvres, relative to the free run
+DETOUR = {1: 1.0, 2: 1.5}   # time allowance for avoidance manoeuvres per order, relative to the free run
 
 
 def authority(u_max, g_min=1.0, f_max=0.0, w_max=0.0):
@@ -51,14 +56,21 @@ def tube_limits(order, distance, t_c, u_max, g_min=1.0, f_max=0.0, w_max=0.0,
     return speed, accel
 
 
+def detour(order):
+    """The detour allowance ``DETOUR`` of each input order (1 or 2)."""
+    return np.where(np.asarray(order) == 1, DETOUR[1], DETOUR[2])
+
+
 def min_prescribed_time(order, distance, u_max, g_min=1.0, f_max=0.0, w_max=0.0,
-                        share=TUBE_SHARE, detour=DETOUR):
+                        share=TUBE_SHARE, detour_allowance=None):
     """The shortest t_c a followable tube needs to cover ``distance``:
     order 1: (1 + detour) L / v with v = share x authority;
     order 2: (1 + detour) sqrt(6 L / a) with a = share x authority (the goal flow
-    with h1 t_c = 3 brakes at 6 L / t_c^2 at most).  inf when the authority is <= 0."""
+    with h1 t_c = 3 brakes at 6 L / t_c^2 at most).  ``detour_allowance``
+    defaults to ``DETOUR`` of the order.  inf when the authority is <= 0."""
     a = share * authority(u_max, g_min, f_max, w_max)
     distance = np.asarray(distance, float)
+    allowance = detour(order) if detour_allowance is None else detour_allowance
     with np.errstate(divide="ignore", invalid="ignore"):
         free = np.where(np.asarray(order) == 1, distance / a, np.sqrt(6.0 * distance / a))
-    return np.where(a > 0.0, (1.0 + detour) * free, np.inf)
+    return np.where(a > 0.0, (1.0 + allowance) * free, np.inf)

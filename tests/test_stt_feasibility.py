@@ -24,14 +24,18 @@ def _spec(order=1, L=10.0, t_c=20.0, u=3.0, g_min=1.0, f_max=0.0, w_max=0.0, v_o
 
 
 def test_minimum_t_c_follows_the_documented_formulas():
-    """docs/feasibility.md: order 1 t_min = 2 L / (A/2); order 2 2 sqrt(6 L / (A/2)),
-    A = g_min u_max - f_max - w_max; feasible exactly from t_min on."""
+    """docs/feasibility.md: order 1 t_min = 2 L / (A/2); order 2 2.5 sqrt(6 L / (A/2))
+    (detour allowance 1 and 1.5 of the free run), A = g_min u_max - f_max - w_max;
+    feasible exactly from t_min on."""
     A = 0.5 * 3.0 - 0.4 - 0.2
     one = feasibility(_spec(1, 10.0, 1.0, 3.0, 0.5, 0.4, 0.2))
     assert not one.feasible and math.isclose(one.t_c_min, 2 * 10.0 / (A / 2))
     assert "t_c = 1 s is below the minimum feasible t_c" in one.reasons[0]
     two = feasibility(_spec(2, 10.0, 1.0, 3.0, 0.5, 0.4, 0.2))
-    assert math.isclose(two.t_c_min, 2 * math.sqrt(6 * 10.0 / (A / 2)))
+    assert math.isclose(two.t_c_min, 2.5 * math.sqrt(6 * 10.0 / (A / 2)))
+    assert "+ 150% for detours" in two.reasons[0] and "+ 100% for detours" in one.reasons[0]
+    assert feasibility(_spec(2, 10.0, two.t_c_min, 3.0, 0.5, 0.4, 0.2)).feasible
+    assert not feasibility(_spec(2, 10.0, two.t_c_min * 0.999, 3.0, 0.5, 0.4, 0.2)).feasible
     assert feasibility(_spec(1, 10.0, one.t_c_min, 3.0, 0.5, 0.4, 0.2)).feasible
     assert not feasibility(_spec(1, 10.0, one.t_c_min * 0.999, 3.0, 0.5, 0.4, 0.2)).feasible
 
@@ -170,14 +174,12 @@ def test_hidden_seeds_3d_n10_every_condition_is_a_strict_tras_success(condition)
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="open (issue 13): a tube held back by avoidance can "
-                   "reach its target late or overshoot it under the acceleration cap; the "
-                   "robot is in its target, the tube not wholly (docs/results/findings.md)")
 def test_every_tube_is_inside_its_target_from_t_c_on_in_3d():
-    """Theorem 1 (i) on the tubes: 3D n = 10, nominal, seed 7002, where one tube passed
-    0.16 m from its target at t_c (it came out of an avoidance manoeuvre at 1.9 m/s
-    1 s before t_c and could not brake onto eta within the cap).  Strict xfail: it
-    reports when a fix makes it hold."""
+    """Theorem 1 (i) on the tubes: 3D n = 10, nominal, seed 7002.  With an order-2
+    detour allowance of 1 (stt_env.feasibility.DETOUR) one tube passed 0.16 m from
+    its target at t_c: it came out of an avoidance manoeuvre at 1.9 m/s 1 s before
+    t_c and could not brake onto eta within its acceleration cap.  The allowance
+    of 1.5 gives it the time to (docs/feasibility.md)."""
     from stt_apps.evaluation import run_episode
     env = nav3d_v0.parallel_env(scenario="random_swap", n_agents=10)
     policy = make_policy("stt", env, on_infeasible="raise")

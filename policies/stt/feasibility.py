@@ -19,8 +19,8 @@ reason):
    tube still brakes within r_max).
 
 These are sufficient conditions of our discrete-time design with its margins
-(TUBE_SHARE = 1/2 of the authority for the tube, DETOUR = 1: as much time again
-for detours), not necessary ones: a task may still succeed below t_min.
+(TUBE_SHARE = 1/2 of the authority for the tube, DETOUR = 1 (order 1) or 1.5
+(order 2) times the free run again for detours), not necessary ones: a task may still succeed below t_min.
 """
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from stt_env.feasibility import DETOUR, TUBE_SHARE, authority, min_prescribed_time, tube_limits
+from stt_env.feasibility import TUBE_SHARE, authority, detour, min_prescribed_time, tube_limits
 
 from .config import known_bounds
 
@@ -84,7 +84,8 @@ def feasibility(task: Mapping[str, Any] | Sequence[Mapping[str, Any]],
             reasons.append(
                 f"{who}t_c = {b['t_c'][k]:.4g} s is below the minimum feasible t_c = "
                 f"{t_min[k]:.4g} s (distance {b['distance'][k]:.3g} m at a tube {what} of "
-                f"{TUBE_SHARE:.3g} x authority {a[k]:.3g}, + {DETOUR:.0%} for detours)")
+                f"{TUBE_SHARE:.3g} x authority {a[k]:.3g}, + {float(detour(b['order'][k])):.0%} "
+                f"for detours)")
         if b["obstacle_speed"][k] > outrun[k]:
             reasons.append(
                 f"{who}obstacles move at up to {b['obstacle_speed'][k]:.3g} m/s, faster than the "
