@@ -157,8 +157,7 @@ def test_uav_bodies_stay_inside_their_tubes_under_every_condition(condition):
 def test_hidden_seeds_3d_n10_every_condition_is_a_strict_tras_success(condition):
     """Hidden-seed style: seeds no one tuned on (7000-7002), 3D n = 10 UAVs, each
     comparison condition: strict TRAS success (no contact, in target from t_c on) with
-    the tube certificate holding, under the scenario's feasible default t_c, except
-    Theorem 1 (i) for the tubes themselves (test below)."""
+    the whole tube certificate holding, under the scenario's feasible default t_c."""
     from stt_apps.evaluation import run_episode
     env = nav3d_v0.parallel_env(scenario="random_swap", n_agents=10, **CONDITION_KW[condition])
     policy = make_policy("stt", env, on_infeasible="raise")
@@ -169,8 +168,24 @@ def test_hidden_seeds_3d_n10_every_condition_is_a_strict_tras_success(condition)
         assert result.summary["success"], (condition, seed, result.summary["reach_time"])
         d = policy.diagnostics
         assert d.worst_tube_gap >= 0.0 and d.barrier_violations == 0
-        failed = set(result.certificate["failed"]) - {"reach_stay"}
-        assert not failed, (condition, seed, failed)
+        assert result.certificate["holds"], (condition, seed, result.certificate["failed"])
+
+
+def test_a_disturbed_uav_body_stays_inside_its_shrinking_tube():
+    """Theorem 2 under the position-layer disturbance (eq. sysdyn_ind, w_1): 3D n = 10,
+    both (randomized dynamics and w_max = 0.3), seed 1022 of the comparison.  With
+    the correction capped at what the robot can brake, sqrt(2 a ||y - c||), and no
+    slack for w_1, the body of agent 6 drifted 7 mm out through the edge of its
+    shrinking tube at t = 7 s (docs/decisions.md #12)."""
+    from stt_apps.evaluation import run_episode
+    env = nav3d_v0.parallel_env(scenario="random_swap", n_agents=10, **CONDITION_KW["both"])
+    policy = make_policy("stt", env, on_infeasible="raise")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = run_episode(env, policy, seed=1022)
+    assert result.certificate["body_in_tube"], result.certificate["min_body_margin"]
+    assert result.certificate["holds"], result.certificate["failed"]
+    assert result.summary["success"]
 
 
 @pytest.mark.slow

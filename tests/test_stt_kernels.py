@@ -85,8 +85,10 @@ def test_control_matches_oracle(order, dim, seed):
     args = (orders, y, x2, centre, radius, rho, float(rng.uniform(0, 5)), 0.02, -bound, bound,
             rng.uniform(0.5, 30.0, n), rng.uniform(0.5, 10.0, n), p, q, mu, 1e-3,
             rng.uniform(0.5, 5.0, n))
-    # order 2's correction brake (decision 12): binding for some agents, absent for others
-    kw = {"brake": np.where(rng.random(n) < 0.5, np.inf, rng.uniform(0.05, 2.0, n))}
+    # order 2's correction brake and its disturbance slack (decision 12): binding for
+    # some agents, absent for others
+    kw = {"brake": np.where(rng.random(n) < 0.5, np.inf, rng.uniform(0.05, 2.0, n)),
+          "slack": np.where(rng.random(n) < 0.3, 0.0, rng.uniform(0.0, 0.5, n))}
     fast = stt_control(*args, **kw)
     slow = control_reference(*args, **kw)
     for key in ("action", "r2", "error_ratio", "body_error"):
@@ -211,7 +213,7 @@ def test_policy_step_matches_oracles(dim):
                                  pol.funnel_q, cfg.mu, cfg.error_clip, pol.velocity_cap,
                                  feedforward=(new - c) / pol.dt,
                                  input_limit=np.abs(pol.action_high).min(axis=1),
-                                 brake=pol.brake)
+                                 brake=pol.brake, slack=pol.correction_slack)
         actions = pol.act(obs)
         np.testing.assert_allclose(pol.tubes[1], radii, atol=TOL, rtol=0)
         np.testing.assert_allclose(pol.last_control.action, ctrl["action"], atol=TOL, rtol=1e-12)

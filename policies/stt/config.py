@@ -52,7 +52,8 @@ class STTConfig:
     tube_accel    cap on |d^2c/dt^2| (m/s^2; TubeParams.max_accel), None -> tube_limits
                   (order 2: a share of the guaranteed acceleration; order 1: inf).
     velocity_cap  order 2: norm cap on the stage-1 reference r2 (m/s) fed to the
-                  velocity funnel. None -> tube speed cap + sqrt(authority (r_min - rho)).
+                  velocity funnel. None -> tube speed cap + sqrt(authority (r_min - rho))
+                  + w_max (the correction's disturbance slack, docs/decisions.md #12).
     feedforward   stage 1 adds the tube velocity to its reference (docs/decisions.md #12);
                   False: the paper's r2 = -kappa1 eps (y - c).
     """
@@ -152,10 +153,19 @@ class STTConfig:
         b = known_bounds(tasks)
         return np.where(b["order"] == 2, (1.0 - TUBE_SHARE) * guaranteed(b), np.inf)
 
+    def correction_slack(self, tasks: Sequence[Mapping[str, Any]]) -> np.ndarray:
+        """Per-agent speed the order-2 stage-1 correction gets on top of its braking
+        cap: w_max, the bound of the disturbance on the position layer (eq.
+        sysdyn_ind), which no acceleration brakes and the correction must be able
+        to cancel at the tube's edge; 0 for order 1 (docs/decisions.md #12)."""
+        b = known_bounds(tasks)
+        return np.where(b["order"] == 2, b["w_max"], 0.0)
+
     def velocity_caps(self, tasks: Sequence[Mapping[str, Any]]) -> np.ndarray:
         """Per-agent norm cap on the order-2 velocity reference (see ``velocity_cap``):
         the tube's speed cap plus the correction sqrt(a (r_min - rho)) from which
-        the guaranteed acceleration a still brakes within the tube's room."""
+        the guaranteed acceleration a still brakes within the tube's room, plus
+        the correction's slack (``correction_slack``)."""
         n = len(tasks)
         if self.velocity_cap is not None:
             return np.broadcast_to(np.asarray(self.velocity_cap, float), (n,)).copy()
@@ -163,7 +173,7 @@ class STTConfig:
         speed, _ = self.tube_limits(tasks)
         r_min = np.broadcast_to(np.asarray(self.resolve(tasks).r_min, float), (n,))
         room = np.maximum(r_min - b["rho"], 0.0)
-        return speed + np.sqrt(guaranteed(b) * room)
+        return speed + np.sqrt(guaranteed(b) * room) + self.correction_slack(tasks)
 
     # ------------------------------------------------------------------
     # presets (paper section "Case Studies")

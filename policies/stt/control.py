@@ -98,13 +98,15 @@ def scale_into_box(u, low, high):
 
 
 def pack_control_params(order, body_radius, kappa1, kappa2, velocity_limit, n,
-                        input_limit=None, feedforward=True, brake=None):
+                        input_limit=None, feedforward=True, brake=None, slack=None):
     """(n, NC) matrix of the per-agent controller scalars (kernels.C_*).
     ``input_limit``: norm bound on an order-1 command (inf: none); ``brake``: order 2,
-    the deceleration the stage-1 correction may count on (inf: no cap)."""
+    the deceleration the stage-1 correction may count on (inf: no cap); ``slack``:
+    order 2, the position-layer disturbance bound added to that cap (None: 0)."""
     out = np.empty((n, K.NC))
     out[:, K.C_BRAKE] = np.broadcast_to(np.asarray(np.inf if brake is None else brake,
                                                    np.float64), (n,))
+    out[:, K.C_SLACK] = np.broadcast_to(np.asarray(0.0 if slack is None else slack, np.float64), (n,))
     ulim = np.inf if input_limit is None else input_limit
     out[:, K.C_ULIM] = np.broadcast_to(np.asarray(ulim, np.float64), (n,))
     out[:, K.C_FF] = 1.0 if feedforward else 0.0
@@ -119,7 +121,7 @@ def pack_control_params(order, body_radius, kappa1, kappa2, velocity_limit, n,
 
 def stt_control(order, y, x2, centre, radius, body_radius, t, dt, action_low, action_high,
                 kappa1, kappa2, p, q, mu, delta=1e-3, velocity_limit=None,
-                feedforward=None, input_limit=None, brake=None) -> ControlResult:
+                feedforward=None, input_limit=None, brake=None, slack=None) -> ControlResult:
     """Control for all agents at once (eq. Control_ras, docs/decisions.md #5-#6).
 
     order (n,) in {1, 2}; y, x2, centre (n, d); radius, body_radius (n,);
@@ -133,12 +135,14 @@ def stt_control(order, y, x2, centre, radius, body_radius, t, dt, action_low, ac
     ``feedforward`` (n, d): the tube velocity over the step, added to the stage-1
     reference (docs/decisions.md #12; None: none, the paper's law).
     ``input_limit`` (n,): order 1, the norm bound of the command (feedback first).
-    ``brake`` (n,): order 2, the stage-1 correction is capped at sqrt(2 brake ||y - c||).
+    ``brake`` (n,): order 2, the stage-1 correction is capped at
+    sqrt(2 brake ||y - c||) + ``slack`` (n,; None: 0), slack the bound of the
+    disturbance on the position layer (docs/decisions.md #12).
     """
     y = _f64(y)
     n, dim = y.shape
     params = pack_control_params(order, body_radius, kappa1, kappa2, velocity_limit, n,
-                                 input_limit, feedforward is not None, brake)
+                                 input_limit, feedforward is not None, brake, slack)
     ff = K.pad3(np.zeros((n, dim)) if feedforward is None else np.broadcast_to(feedforward, (n, dim)))
     action = np.empty((n, dim))
     r2 = np.empty((n, dim))

@@ -50,7 +50,7 @@ def _with_feedforward(r2, ff, limit):
 
 def control_reference(order, y, x2, centre, radius, body_radius, t, dt, action_low, action_high,
                       kappa1, kappa2, p, q, mu, delta=1e-3, velocity_limit=None,
-                      feedforward=None, input_limit=None, brake=None):
+                      feedforward=None, input_limit=None, brake=None, slack=None):
     """Returns a dict of the ControlResult fields (arrays over agents)."""
     n, dim = np.shape(y)
     per = lambda a, k, i: float(np.asarray(a, float)[k] if np.ndim(a) == 1 else np.asarray(a, float)[k, i])
@@ -70,8 +70,10 @@ def control_reference(order, y, x2, centre, radius, body_radius, t, dt, action_l
         if int(order[k]) == 2:
             limit = math.inf if velocity_limit is None else float(velocity_limit[k])
             if brake is not None and math.isfinite(brake[k]):
-                # the correction brakes within reach of the centre (decision 12)
-                cap = math.sqrt(2.0 * float(brake[k]) * distance)
+                # the correction brakes within reach of the centre and can cancel
+                # the position-layer disturbance (decision 12)
+                cap = math.sqrt(2.0 * float(brake[k]) * distance) + \
+                    (0.0 if slack is None else float(slack[k]))
                 speed = math.sqrt(sum(v * v for v in r2))
                 if speed > cap:
                     r2 = [v * cap / speed for v in r2]

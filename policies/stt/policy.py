@@ -291,6 +291,7 @@ class STTPolicy:
         self.funnel_q = q
         self.velocity_cap = cfg.velocity_caps(tasks)
         self.brake = cfg.correction_brake(tasks)
+        self.correction_slack = cfg.correction_slack(tasks)
         first = next(iter(obs.values()))
         self._prepare_kernel_state(starts, radii, int(np.asarray(first).shape[-1]))
         return self
@@ -304,7 +305,7 @@ class STTPolicy:
         bounds = known_bounds(self.tasks)
         control = pack_control_params(self.order, self.body_radius, cfg.kappa1,
                                       cfg.kappa2, self.velocity_cap, n, bounds["u_max"],
-                                      cfg.feedforward, self.brake)
+                                      cfg.feedforward, self.brake, self.correction_slack)
         V = np.zeros((kernels.NV, n, 3))
         V[kernels.V_TARGET] = params._target3
         for slot, value in ((kernels.V_P, self.funnel_p), (kernels.V_Q, self.funnel_q),

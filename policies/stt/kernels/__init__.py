@@ -53,7 +53,7 @@ from __future__ import annotations
 # one namespace for the callers (kernels.policy_step, kernels.P_TC, ...); each file
 # holds one concern (docs/architecture.md)
 from .layout import (  # noqa: F401
-    ACCEL_PASSES, C_BRAKE, C_FF, C_K1, C_K2, C_ORDER, C_RHO, C_ULIM, C_VLIM, F_LEFT_FUNNEL,
+    ACCEL_PASSES, C_BRAKE, C_FF, C_SLACK, C_K1, C_K2, C_ORDER, C_RHO, C_ULIM, C_VLIM, F_LEFT_FUNNEL,
     F_LEFT_TUBE, F_OVERSHOOT, F_SATURATED, GRID_MIN_AGENTS, INF, LIMITER_PASSES, NAN, NC, NP,
     NS, P_ACAP, P_B, P_FLOOR, P_H1, P_H2, P_H3, P_HH2, P_HH3, P_LOGS, P_MAXSTEP, P_NU, P_RMAX,
     P_RMIN, P_S, P_TC, P_VCAP, P_VTUBE, SLIDE_TOL, S_ACCEL_RATIO, S_ANY_CAPPED, S_ANY_LEFT,

@@ -6,7 +6,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .layout import (C_BRAKE, C_FF, C_K1, C_K2, C_ORDER, C_RHO, C_ULIM, C_VLIM, F_LEFT_FUNNEL, F_LEFT_TUBE,
+from .layout import (C_BRAKE, C_FF, C_SLACK, C_K1, C_K2, C_ORDER, C_RHO, C_ULIM, C_VLIM, F_LEFT_FUNNEL, F_LEFT_TUBE,
                      F_OVERSHOOT, F_SATURATED, INF, _JIT, _JIT_INLINE)
 
 
@@ -116,18 +116,21 @@ def stage2_norm_limit(u, x2, r2, k, dim, dt):
 
 
 @njit(**_JIT_INLINE)
-def brake_correction(r2, k, dim, distance, brake):
+def brake_correction(r2, k, dim, distance, brake, slack):
     """Order 2: cap the stage-1 correction (the velocity relative to the tube) at
-    sqrt(2 brake ||y - c||), the speed from which the guaranteed deceleration
-    ``brake`` still stops the body at the tube centre.  Without it a robot with a
-    weak, rotating input gain overshoots the centre and orbits it, saturated
-    (docs/decisions.md #12).  Returns True when it bound."""
+    sqrt(2 brake ||y - c||) + slack: the speed from which the guaranteed
+    deceleration ``brake`` still stops the body at the tube centre, plus the bound
+    ``slack`` = w_max of the disturbance on the position layer (eq. sysdyn_ind),
+    which the correction must be able to cancel and which needs no braking.
+    Without the cap a robot with a weak, rotating input gain overshoots the centre
+    and orbits it, saturated; without the slack a disturbed body drifts out
+    through the tube's edge (docs/decisions.md #12).  Returns True when it bound."""
     if not brake < INF:
         return False
     c2 = 0.0
     for i in range(dim):
         c2 += r2[k, i] * r2[k, i]
-    cap = math.sqrt(2.0 * brake * distance)
+    cap = math.sqrt(2.0 * brake * distance) + slack
     if c2 > cap * cap:
         f = cap / math.sqrt(c2)
         for i in range(dim):
@@ -201,7 +204,7 @@ def control_rows(dim, C, y, x2, c, radius, ff, p, q, mu, t, dt, low, high, delta
         use_ff = C[k, C_FF] > 0.5
         at_limit = False
         if int(C[k, C_ORDER]) == 2:
-            brake_correction(r2, k, dim, distance, C[k, C_BRAKE])
+            brake_correction(r2, k, dim, distance, C[k, C_BRAKE], C[k, C_SLACK])
             add_feedforward(r2, k, dim, ff, use_ff, C[k, C_VLIM])
             for i in range(dim):
                 if mu[k, i] != last_mu:          # the funnels mostly share one rate

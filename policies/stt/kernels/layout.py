@@ -12,8 +12,8 @@ P_TC, P_S, P_H1, P_H2, P_H3, P_HH2, P_HH3, P_RMIN, P_RMAX, P_NU, P_B, P_FLOOR, \
     P_MAXSTEP, P_VCAP, P_LOGS, P_VTUBE, P_ACAP = range(17)
 NP = 17
 # columns of the packed per-agent control parameters
-C_ORDER, C_RHO, C_K1, C_K2, C_VLIM, C_ULIM, C_FF, C_BRAKE = range(8)
-NC = 8
+C_ORDER, C_RHO, C_K1, C_K2, C_VLIM, C_ULIM, C_FF, C_BRAKE, C_SLACK = range(9)
+NC = 9
 # cyclic projection passes of the gap limiter before its guaranteeing scale
 LIMITER_PASSES = 3
 ACCEL_PASSES = 3          # alternations between the acceleration cap and the gap limiter
