@@ -7,7 +7,7 @@ import warnings
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 from policies import make_policy
 from policies.stt import feasibility
@@ -89,6 +89,25 @@ def test_scenario_defaults_are_feasible_under_every_comparison_condition(make, s
         assert res.feasible, res.reasons
 
 
+def test_a_tube_that_cannot_move_is_reported_standing_still():
+    """policy.diagnostics().longest_still sees a frozen tube: with its speed capped at
+    1 um/s no tube leaves its start, and each stands still for the whole episode."""
+    import dataclasses
+    from policies.stt import STTConfig
+    env = nav2d_v0.parallel_env(scenario="random_swap", n_agents=2)
+    obs, infos = env.reset(seed=0)
+    config = dataclasses.replace(STTConfig.auto(env.unwrapped.specs), tube_speed=1e-6)
+    policy = make_policy("stt", env, config=config)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        policy.reset(obs, infos)
+    for _ in range(env.unwrapped.max_cycles):                     # step cap: the horizon
+        obs, *_ = env.step(policy.act(obs))
+        if not env.agents:
+            break
+    assert policy.diagnostics.longest_still >= env.unwrapped.t - 2 * env.unwrapped.dt
+
+
 def test_a_weak_action_bound_has_no_authority_under_randomized_dynamics():
     """At 0.5 m/s (the arena's former bound) and g_min = 0.5 the default drift bound
     beats the input: the check says so instead of running blind."""
@@ -99,6 +118,10 @@ def test_a_weak_action_bound_has_no_authority_under_randomized_dynamics():
 
 
 @settings(max_examples=12, deadline=None, derandomize=True)
+# a short-distance tube creeping onto its target on schedule for the last 7 s: the
+# still-detector counted that as standing still (0.257 t_c) until it compared the
+# tube's speed with the speed that lands it at t_c
+@example(seed=8947, dim=3, n=4, condition="unknown_dynamics", order=2)
 @given(seed=st.integers(0, 10_000), dim=st.sampled_from([2, 3]), n=st.integers(2, 7),
        condition=st.sampled_from(list(CONDITIONS)), order=st.sampled_from([1, 2]))
 def test_tubes_are_followable_never_freeze_and_stay_disjoint(seed, dim, n, condition, order):

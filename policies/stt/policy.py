@@ -55,6 +55,8 @@ class STTDiagnostics:
     worst_tube_speed_ratio: float = 0.0   # episode maxima of the two (<= 1: followable)
     worst_tube_accel_ratio: float = 0.0
     longest_still: float = 0.0        # s: longest time a tube stood still short of its target
+                                      # (moved < 1e-3 r_max a step, and before t_c at under half
+                                      # the speed left / (t_c - t) that lands it at t_c)
     worst_error_ratio: float = 0.0    # episode extremes of the values above
     worst_tube_gap: float = math.inf
     worst_obstacle_gap: float = math.inf

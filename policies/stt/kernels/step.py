@@ -6,7 +6,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .layout import (F_LEFT_TUBE, F_SATURATED, INF, NC, NP, NS, P_RMAX, S_ACCEL_RATIO, S_ANY_CAPPED, S_ANY_LEFT,
+from .layout import (F_LEFT_TUBE, F_SATURATED, INF, NC, NP, NS, P_RMAX, P_TC, S_ACCEL_RATIO, S_ANY_CAPPED, S_ANY_LEFT,
                      S_ANY_SAT, S_CAPPED_STEPS, S_LEFT_STEPS, S_MAX_RATIO, S_MIN_OBS_GAP, S_MIN_RADIUS,
                      S_MIN_TUBE_GAP, S_REBUILDS, S_SAT_STEPS, S_SPEED_RATIO, S_STEPS, S_STILL_MAX, S_VIOL,
                      S_VIOL_TOTAL, S_WORST_ACCEL_RATIO, S_WORST_OBS_GAP, S_WORST_RADIUS, S_WORST_RATIO,
@@ -222,9 +222,14 @@ def policy_step(batch, fws, iws, idx, flags, actions):
             ff[k, i] = (c[k, i] - out_centres[k, i]) / dt
             moved2 += (c[k, i] - out_centres[k, i]) ** 2
             left2 += (c[k, i] - V[V_TARGET][k, i]) ** 2
-        # a tube that stood still (moved < 1e-3 r_max in the step) short of its target
+        # a tube that stood still (moved < 1e-3 r_max in the step) short of its target;
+        # creeping in on schedule is not standing still: before t_c a tube counts only
+        # when it moves at less than half the straight-line speed left / (t_c - t)
+        # that lands it on its target at t_c (goal flows land at 1.1-3 x that speed)
         tol = 1e-3 * P[k, P_RMAX]
-        if moved2 < tol * tol and left2 > tol * tol:
+        to_go = P[k, P_TC] - (t + dt)
+        if moved2 < tol * tol and left2 > tol * tol and \
+                (to_go <= 0.0 or 4.0 * moved2 * to_go * to_go < left2 * dt * dt):
             still[0, k] += dt
         else:
             still[0, k] = 0.0
