@@ -11,6 +11,8 @@ from hypothesis import example, given, settings, strategies as st
 
 from policies import make_policy
 from policies.stt import feasibility
+from policies.stt.config import known_bounds
+from stt_env.feasibility import authority
 from stt_env import nav2d_v0, nav3d_v0
 from stt_apps.compare import CONDITIONS
 
@@ -108,6 +110,31 @@ def test_a_tube_that_cannot_move_is_reported_standing_still():
     assert policy.diagnostics.longest_still >= env.unwrapped.t - 2 * env.unwrapped.dt
 
 
+def follower_lag(centres, dt, accel):
+    """Per tube, the largest distance between its centre ``centres (T, n, d)`` (one row
+    a control step) and a point that starts on it at rest and follows its velocity
+    over each step with an acceleration of at most ``accel (n,)``: 0 when a robot
+    with that authority can follow the tube exactly."""
+    p, v = centres[0].copy(), np.zeros_like(centres[0])
+    worst = np.zeros(centres.shape[1])
+    for k in range(1, centres.shape[0]):
+        change = (centres[k] - centres[k - 1]) / dt - v
+        size = np.linalg.norm(change, axis=1, keepdims=True)
+        v = v + change * np.minimum(1.0, accel[:, None] * dt / np.maximum(size, 1e-300))
+        p = p + v * dt
+        worst = np.maximum(worst, np.linalg.norm(p - centres[k], axis=1))
+    return worst
+
+
+def test_follower_lag_sees_a_tube_that_jumps_faster_than_the_authority():
+    """The followability measure itself: a tube at rest that starts moving at 1 m/s in
+    one 0.02 s step (50 m/s^2) is followed exactly at 60 m/s^2 and lags at 5."""
+    centres = np.zeros((20, 1, 2))
+    centres[2:, 0, 0] = 0.02 * np.arange(1, 19)
+    assert follower_lag(centres, 0.02, np.array([60.0])).max() <= 1e-12
+    assert follower_lag(centres, 0.02, np.array([5.0])).max() > 0.05
+
+
 def test_a_weak_action_bound_has_no_authority_under_randomized_dynamics():
     """At 0.5 m/s (the arena's former bound) and g_min = 0.5 the default drift bound
     beats the input: the check says so instead of running blind."""
@@ -122,13 +149,17 @@ def test_a_weak_action_bound_has_no_authority_under_randomized_dynamics():
 # still-detector counted that as standing still (0.257 t_c) until it compared the
 # tube's speed with the speed that lands it at t_c
 @example(seed=8947, dim=3, n=4, condition="unknown_dynamics", order=2)
+# two tubes braking together at a 1.4 cm gap: within a sub-step the tube accelerated
+# at 2.3 x its cap (diagnostics.worst_tube_accel_ratio), from step to step at 1.4 x
+@example(seed=6798, dim=2, n=7, condition="unknown_dynamics", order=2)
 @given(seed=st.integers(0, 10_000), dim=st.sampled_from([2, 3]), n=st.integers(2, 7),
        condition=st.sampled_from(list(CONDITIONS)), order=st.sampled_from([1, 2]))
 def test_tubes_are_followable_never_freeze_and_stay_disjoint(seed, dim, n, condition, order):
     """Property (Thm 1 (ii)-(iii) with bounded inputs): on random feasible tasks, in 2D and
     3D, order 1 and 2, with and without unknown dynamics, every tube's speed stays within
-    its cap, no tube stands still short of its target for long, the tubes stay disjoint
-    and every tube reaches its target by t_c."""
+    its cap, an order-2 tube is followable with its robot's guaranteed acceleration
+    (follower_lag), no tube stands still short of its target for long, the tubes stay
+    disjoint and every tube reaches its target by t_c."""
     make = nav2d_v0 if dim == 2 else nav3d_v0
     env = make.parallel_env(scenario="random_swap", n_agents=n, order=order,
                             **CONDITION_KW[condition])
@@ -139,9 +170,11 @@ def test_tubes_are_followable_never_freeze_and_stay_disjoint(seed, dim, n, condi
         policy.reset(obs, infos)
     task = env.unwrapped.task
     reached = np.zeros(n, dtype=bool)
+    track = [policy.system.centres.copy()]
     for _ in range(env.unwrapped.max_cycles):                     # step cap: the horizon
         obs, *_ = env.step(policy.act(obs))
         centres, radii = policy.tubes
+        track.append(policy.system.centres.copy())
         t = env.unwrapped.t
         inside = np.linalg.norm(centres - task.target, axis=1) + radii <= task.target_radius + 1e-9
         reached |= inside & (t >= task.t_c - 1e-9)
@@ -149,6 +182,10 @@ def test_tubes_are_followable_never_freeze_and_stay_disjoint(seed, dim, n, condi
             break
     d = policy.diagnostics
     assert d.worst_tube_speed_ratio <= 1.0 + 1e-9
+    if order == 2:
+        b = known_bounds(policy.tasks)
+        reach = authority(b["u_max"], b["g_min"], b["f_max"], b["w_max"])
+        assert follower_lag(np.array(track), env.unwrapped.dt, reach).max() <= 1e-9
     assert d.worst_tube_gap >= 0.0 and d.barrier_violations == 0
     assert d.longest_still < 0.25 * float(task.t_c.min())
     assert reached.all()
