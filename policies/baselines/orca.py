@@ -79,7 +79,7 @@ the task. Chosen on seeds 5000–5019.
 Figures (random_swap nominal, strict success at n = 5 / 10, all runs
 collision-free in 2D): comparison seeds 1000–1024, 2D: 100 % / 100 % (literal:
 100 % / 12 %); held-out seeds 6000–6024, 2D: 100 % / 96 %; 3D, seeds 6000–6009:
-100 % / 90 %. Commands and the full tables: ``docs/results/baselines.md``.
+100 % / 100 % (with the feasible 3D t_c of 2026-12-15; 100 % / 90 % before). Commands and the full tables: ``docs/results/baselines.md``.
 """
 
 from __future__ import annotations
