@@ -522,7 +522,7 @@ def _build(name: str, dim: int, raw: dict, own: dict, kw: dict,
         # t_c > 0 and social in (0, 1) are the paper's rules: validate_task names them
         t_c=check.per_agent("t_c", raw["t_c"], n, -big, big),
         social=check.per_agent("social", raw["social"], n, -big, big),
-        body_radius=check.per_agent("body_radius", raw["body_radius"], n, 0.0, big, low_open=True),
+        body_radius=check.per_agent("body_radius", raw["body_radius"], n, check.MIN_BODY_RADIUS, big),
         order=order,
         action_bound=check.per_agent("action_bound", raw["action_bound"], n, 0.0, big, low_open=True),
         obstacles=raw["obstacles"], horizon=check.positive("horizon", raw["horizon"]),

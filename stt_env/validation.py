@@ -39,6 +39,7 @@ from collections.abc import Sequence
 import numpy as np
 
 LARGE = 1e6  # cap of physical sizes: lengths (m), times (s), speeds (m/s), gains
+MIN_BODY_RADIUS = 1e-6  # m: below it the 2D body's moment of inertia (mass r^2 / 2) underflows
 MAX_AGENTS = 10_000  # agents in one task (the scale benchmark runs 1000)
 MAX_OBSTACLES = 10_000  # obstacles in one task
 MAX_TOKENS = 1_024  # neighbour or obstacle token slots in one observation

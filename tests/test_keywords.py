@@ -131,6 +131,9 @@ def test_hostile_keywords_many_examples(name, dim):
     (dict(social=[0.5, 0.5]), "social"), (dict(t_c=math.inf), "t_c"), (dict(g_min=-1.0), "g_min"),
     (dict(disturbance=math.inf), "disturbance"), (dict(terminate_on_collision="yes"), "terminate_on_collision"),
     (dict(reward_weights={"reach": math.nan}), "reach"), (dict(radius_range=(5.0, 1.0)), "radius_range"),
+    # the long fuzz (2026-12-15): pymunk asserted "moment > 0" deep in step, the
+    # moment mass r^2 / 2 of a 1e-263 m body having underflowed to 0
+    (dict(body_radius=1.3550285116828686e-263), "body_radius"), (dict(body_radius=0.0), "body_radius"),
 ])
 def test_issue_cases_raise_naming_the_keyword(kw, named):
     with pytest.raises((ValueError, TypeError), match=named):
@@ -173,7 +176,20 @@ def test_random_swap_3d_with_obstacles_builds_for_every_seed():
 
 
 @pytest.mark.parametrize("mod,name", [(nav3d_v0, "swap_cube"), (nav2d_v0, "swap_circle")])
-def test_tiny_body_radius_runs(mod, name):
-    """Found by the slow profile: a grid cell of 1e-145 m overflowed the cell count
-    (int64) of the neighbour grid to a negative size."""
-    _run(mod, name, dict(body_radius=5.6e-145), steps=3)
+def test_the_smallest_body_radius_runs(mod, name):
+    """validation.MIN_BODY_RADIUS runs (below it: a ValueError naming body_radius,
+    pinned above)."""
+    _run(mod, name, dict(body_radius=validation.MIN_BODY_RADIUS), steps=3)
+
+
+def test_the_neighbour_grid_takes_a_tiny_cell():
+    """Found by the slow profile with a body radius of 5.6e-145 m: a grid cell that
+    small overflowed the cell count (int64) of the neighbour grid to a negative
+    size.  The grid coarsens instead, and finds what all pairs find."""
+    from stt_env import spatial
+    points = np.random.default_rng(0).uniform(-5.0, 5.0, (20, 3))
+    origin, cell, shape, start, order = spatial.build_grid(points, 5.6e-145)
+    assert cell > 1e-3 and np.all(shape >= 1) and np.prod(shape) <= 10 ** 6
+    rows, idx, dist = spatial.pairs_within(points, points, 5.6e-145)
+    assert np.array_equal(rows, np.arange(20)) and np.array_equal(idx, np.arange(20))
+    assert np.all(dist == 0.0)
