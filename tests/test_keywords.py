@@ -134,6 +134,8 @@ def test_hostile_keywords_many_examples(name, dim):
     # the long fuzz (2026-12-15): pymunk asserted "moment > 0" deep in step, the
     # moment mass r^2 / 2 of a 1e-263 m body having underflowed to 0
     (dict(body_radius=1.3550285116828686e-263), "body_radius"), (dict(body_radius=0.0), "body_radius"),
+    # and a horizon of the wrong type met float() in the feasible default before its check
+    (dict(horizon=(0.2, 0.6)), "horizon"), (dict(horizon=[1, 2, 3]), "horizon"),
 ])
 def test_issue_cases_raise_naming_the_keyword(kw, named):
     with pytest.raises((ValueError, TypeError), match=named):
