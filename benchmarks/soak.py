@@ -81,13 +81,15 @@ def drive(policy: str, dim: int, steps: int, samples: int = 40) -> dict:
 
 def soak(steps: int, samples: int = 40, warmup_steps: int = 2000, drivers=DRIVERS) -> list[dict]:
     """Every driver of ``drivers`` (default :data:`DRIVERS`), ``steps / len(drivers)``
-    steps each, after ``warmup_steps`` unmeasured steps of every driver (kernels
+    steps each (the remainder one each to the first drivers, so the total is
+    ``steps``), after ``warmup_steps`` unmeasured steps of every driver (kernels
     compile or load at their first call, some only at the first contact: one-off,
     not growth)."""
     for policy, dim in drivers:
         drive(policy, dim, warmup_steps, samples=1)
-    share = steps // len(drivers)
-    return [drive(policy, dim, share, samples) for policy, dim in drivers]
+    share, extra = divmod(steps, len(drivers))
+    return [drive(policy, dim, share + (k < extra), samples)
+            for k, (policy, dim) in enumerate(drivers)]
 
 
 def _commit() -> str:

@@ -52,6 +52,15 @@ def test_world_is_rebuilt_when_the_bodies_change():
         assert make_world(other, reuse=world) is not world
 
 
+def test_soak_runs_exactly_the_steps_asked_for():
+    """The drivers share the steps and the remainder: 10^6 over 6 drivers once ran
+    999 996 steps and failed the long soak's own count."""
+    import soak
+
+    results = soak.soak(41, samples=1, warmup_steps=0, drivers=soak.DRIVERS[:2] + soak.DRIVERS[3:5])
+    assert [r["steps"] for r in results] == [11, 10, 10, 10]
+
+
 @pytest.mark.long
 @pytest.mark.slow
 def test_soak_a_million_steps_no_growth_no_nonfinite():
