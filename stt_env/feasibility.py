@@ -62,15 +62,14 @@ def detour(order):
 
 
 def min_prescribed_time(order, distance, u_max, g_min=1.0, f_max=0.0, w_max=0.0,
-                        share=TUBE_SHARE, detour_allowance=None):
+                        share=TUBE_SHARE):
     """The shortest t_c a followable tube needs to cover ``distance``:
     order 1: (1 + detour) L / v with v = share x authority;
     order 2: (1 + detour) sqrt(6 L / a) with a = share x authority (the goal flow
-    with h1 t_c = 3 brakes at 6 L / t_c^2 at most).  ``detour_allowance``
-    defaults to ``DETOUR`` of the order.  inf when the authority is <= 0."""
+    with h1 t_c = 3 brakes at 6 L / t_c^2 at most), detour = ``DETOUR`` of the
+    order.  inf when the authority is <= 0."""
     a = share * authority(u_max, g_min, f_max, w_max)
     distance = np.asarray(distance, float)
-    allowance = detour(order) if detour_allowance is None else detour_allowance
     with np.errstate(divide="ignore", invalid="ignore"):
         free = np.where(np.asarray(order) == 1, distance / a, np.sqrt(6.0 * distance / a))
-    return np.where(a > 0.0, (1.0 + allowance) * free, np.inf)
+    return np.where(a > 0.0, (1.0 + detour(order)) * free, np.inf)

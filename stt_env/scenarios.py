@@ -511,7 +511,7 @@ def _build(name: str, dim: int, raw: dict, own: dict, kw: dict,
     order = check.integer("order", raw["order"])
     if order not in (1, 2):
         raise ValueError(f"order must be 1 or 2 (strict-feedback order N), got {order}")
-    # checked before the feasible default may lengthen it (it adds to the horizon)
+    # type-checked before the feasible default adds to it; its raised value is checked below
     raw["horizon"] = check.positive("horizon", raw["horizon"])
     if kw.get("t_c") is None:
         _raise_to_feasible(raw, order, n, known_bounds or {})

@@ -39,7 +39,7 @@ from collections.abc import Sequence
 import numpy as np
 
 LARGE = 1e6  # cap of physical sizes: lengths (m), times (s), speeds (m/s), gains
-MIN_BODY_RADIUS = 1e-6  # m: below it the 2D body's moment of inertia (mass r^2 / 2) underflows
+MIN_BODY_RADIUS = 1e-6  # m: smallest body (far below, the 2D moment of inertia mass r^2 / 2 underflowed to 0)
 MAX_AGENTS = 10_000  # agents in one task (the scale benchmark runs 1000)
 MAX_OBSTACLES = 10_000  # obstacles in one task
 MAX_TOKENS = 1_024  # neighbour or obstacle token slots in one observation

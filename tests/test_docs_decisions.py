@@ -4,6 +4,7 @@ or a removal that leaves the decision pointing at nothing fails here."""
 from __future__ import annotations
 
 import importlib
+import inspect
 import re
 from pathlib import Path
 
@@ -60,11 +61,10 @@ def resolve(name: str, previous: str | None):
     class or function named just before it in the same cell."""
     if "." not in name and previous is not None:
         owner = resolve(previous, None)
-        owner = owner if isinstance(owner, type) else getattr(owner, "__self__", None) or \
-            resolve(previous.rsplit(".", 1)[0], None)
+        if not isinstance(owner, type):           # a method: its class
+            owner = resolve(previous.rsplit(".", 1)[0], None)
         if hasattr(owner, name):
             return getattr(owner, name)
-        import inspect
         if name in inspect.signature(owner).parameters:
             return name
         raise LookupError(f"{name!r} is neither an attribute nor a keyword of {owner!r}")

@@ -11,8 +11,7 @@ from hypothesis import example, given, settings, strategies as st
 
 from policies import make_policy
 from policies.stt import feasibility
-from policies.stt.config import known_bounds
-from stt_env.feasibility import authority
+from policies.stt.config import guaranteed, known_bounds
 from stt_env import nav2d_v0, nav3d_v0
 from stt_apps.compare import CONDITIONS
 
@@ -183,8 +182,7 @@ def test_tubes_are_followable_never_freeze_and_stay_disjoint(seed, dim, n, condi
     d = policy.diagnostics
     assert d.worst_tube_speed_ratio <= 1.0 + 1e-9
     if order == 2:
-        b = known_bounds(policy.tasks)
-        reach = authority(b["u_max"], b["g_min"], b["f_max"], b["w_max"])
+        reach = guaranteed(known_bounds(policy.tasks))
         assert follower_lag(np.array(track), env.unwrapped.dt, reach).max() <= 1e-9
     assert d.worst_tube_gap >= 0.0 and d.barrier_violations == 0
     assert d.longest_still < 0.25 * float(task.t_c.min())

@@ -94,25 +94,37 @@ def stage2_coord(x2, r2, gamma, kappa2, delta):
 
 
 @njit(**_JIT_INLINE)
+def row_sq(a, k, dim):
+    """||a[k]||^2 over the first ``dim`` coordinates."""
+    sq = 0.0
+    for i in range(dim):
+        sq += a[k, i] * a[k, i]
+    return sq
+
+
+@njit(**_JIT_INLINE)
+def clip_row_norm(a, k, dim, limit, sq):
+    """Scale row k of ``a`` (squared norm ``sq``) onto the ball of radius ``limit``,
+    direction kept.  Returns True when it bound."""
+    if sq > limit * limit:
+        f = limit / math.sqrt(sq)
+        for i in range(dim):
+            a[k, i] *= f
+        return True
+    return False
+
+
+@njit(**_JIT_INLINE)
 def stage2_norm_limit(u, x2, r2, k, dim, dt):
     """Scale row k of u so that ||u|| dt <= ||x2 - r2|| (one step cannot more than
     close the velocity error): a bound on the vector, so it holds whatever
     rotation the unknown input matrix g applies (docs/decisions.md #6).
     Returns True when it bound."""
     err2 = 0.0
-    u2 = 0.0
     for i in range(dim):
         e = x2[k, i] - r2[k, i]
         err2 += e * e
-        u2 += u[k, i] * u[k, i]
-    bound = math.sqrt(err2) / dt
-    norm = math.sqrt(u2)
-    if norm > bound:
-        f = bound / norm if norm > 0.0 else 0.0
-        for i in range(dim):
-            u[k, i] *= f
-        return True
-    return False
+    return clip_row_norm(u, k, dim, math.sqrt(err2) / dt, row_sq(u, k, dim))
 
 
 @njit(**_JIT_INLINE)
@@ -127,16 +139,7 @@ def brake_correction(r2, k, dim, distance, brake, slack):
     through the tube's edge (docs/decisions.md #12).  Returns True when it bound."""
     if not brake < INF:
         return False
-    c2 = 0.0
-    for i in range(dim):
-        c2 += r2[k, i] * r2[k, i]
-    cap = math.sqrt(2.0 * brake * distance) + slack
-    if c2 > cap * cap:
-        f = cap / math.sqrt(c2)
-        for i in range(dim):
-            r2[k, i] *= f
-        return True
-    return False
+    return clip_row_norm(r2, k, dim, math.sqrt(2.0 * brake * distance) + slack, row_sq(r2, k, dim))
 
 
 @njit(**_JIT_INLINE)
@@ -148,15 +151,10 @@ def add_feedforward(r2, k, dim, ff, use_ff, limit):
     keeps ||r2|| <= limit, so a saturated robot spends its authority on getting
     back into the tube before following it (docs/decisions.md #12).
     Returns True when the limit bound."""
-    c2 = 0.0
-    for i in range(dim):
-        c2 += r2[k, i] * r2[k, i]
-    lim2 = limit * limit
-    if c2 > lim2:
-        f = limit / math.sqrt(c2)
-        for i in range(dim):
-            r2[k, i] *= f
+    c2 = row_sq(r2, k, dim)
+    if clip_row_norm(r2, k, dim, limit, c2):
         return True
+    lim2 = limit * limit
     if not use_ff:
         return False
     f2 = 0.0
