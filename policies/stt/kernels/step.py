@@ -225,7 +225,8 @@ def policy_step(batch, fws, iws, idx, flags, actions):
         # a tube that stood still (moved < 1e-3 r_max in the step) short of its target;
         # creeping in on schedule is not standing still: before t_c a tube counts only
         # when it moves at less than half the straight-line speed left / (t_c - t)
-        # that lands it on its target at t_c (goal flows land at 1.1-3 x that speed)
+        # that lands it on its target at t_c (the goal flow of eq. goal lands at 1.1-3 x
+        # that speed)
         tol = 1e-3 * P[k, P_RMAX]
         to_go = P[k, P_TC] - (t + dt)
         if moved2 < tol * tol and left2 > tol * tol and \
