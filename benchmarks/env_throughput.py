@@ -5,7 +5,8 @@
 Scenario ``random_swap`` (2D pymunk world, 3D point-mass world), default env
 settings (dt = 0.02 s, 1 physics sub-step), n = 5, 10, 20, 100. Actions are
 pre-drawn so that the policy costs nothing; each figure is the median over
-``repeats`` timed runs after a warm-up. Writes ``docs/benchmarks/env.md``.
+``repeats`` timed runs after a warm-up. Writes ``env.md`` into ``--out DIR``
+(default ``out/benchmarks``; ``--out docs/benchmarks`` for the shipped table).
 """
 
 from __future__ import annotations
@@ -14,11 +15,11 @@ import argparse
 import platform
 import statistics
 import time
-from pathlib import Path
 
 import numpy as np
 
 import machine
+import report
 from stt_env import nav2d_v0, nav3d_v0
 
 GOAL = 100_000  # agent-steps/s at n = 20 in 2D (issue: environment)
@@ -43,10 +44,10 @@ def measure(mod, n: int, steps: int, repeats: int, **env_kw) -> float:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "docs" / "benchmarks" / "env.md"))
+    report.add_out_argument(ap, "env.md")
     args = ap.parse_args()
     ref = machine.reference_seconds()
     rows = []
@@ -71,9 +72,7 @@ def main() -> None:
     lines += [f"| {d}D | {n} | {sps:,.0f} | {aps:,.0f} |" for d, n, sps, aps in rows]
     lines += ["", f"Goal: ≥ {GOAL:,} agent-steps/s at n = 20 in 2D; measured {goal_row[3]:,.0f} "
               f"({goal_row[3] / GOAL:.2f}× the goal).", ""]
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text("\n".join(lines))
-    print(f"wrote {args.out}")
+    report.write(args.out, "env.md", "\n".join(lines))
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """PPO policy compute time per env step for all agents, beside STT's in the same loop.
 
-    python benchmarks/ppo_step.py [--steps 300] [--out docs/benchmarks/ppo.md]
+    python benchmarks/ppo_step.py [--steps 300] [--out DIR]
 
 Runs ``make_policy("ppo", env)`` (the shipped checkpoint of each world,
 re-packing the env's observation into its training layout) and
@@ -17,7 +17,8 @@ order-1 robots, 3D order-2 UAVs, the env's default arguments) and times every
 
 Medians (us) because the machine is shared (means carry its spikes: compare
 the decide mean with its median); the Python reference timing of
-:mod:`machine` says how fast it was. Writes ``docs/benchmarks/ppo.md``.
+:mod:`machine` says how fast it was. Writes ``ppo.md`` into ``--out DIR``
+(default ``out/benchmarks``; ``--out docs/benchmarks`` for the shipped table).
 """
 from __future__ import annotations
 
@@ -25,11 +26,11 @@ import argparse
 import platform
 import time
 import warnings
-from pathlib import Path
 
 import numpy as np
 
 import machine
+import report
 from policies import make_policy
 from stt_env import nav2d_v0, nav3d_v0
 
@@ -66,7 +67,7 @@ def main() -> None:
     ap.add_argument("--warmup", type=int, default=20)
     ap.add_argument("--ns", default="5,10,20")
     ap.add_argument("--dims", default="2,3")
-    ap.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "docs" / "benchmarks" / "ppo.md"))
+    report.add_out_argument(ap, "ppo.md")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
     import torch as th
@@ -115,8 +116,7 @@ def main() -> None:
         "",
     ])
     if not args.no_write:
-        Path(args.out).write_text(text)
-        print(f"wrote {args.out}")
+        report.write(args.out, "ppo.md", text)
 
 
 if __name__ == "__main__":

@@ -13,7 +13,8 @@ the PettingZoo MPE ``simple_spread`` peer, against n.
   say why (not installed, no simple_spread in this mpe2, 3D, n above 20).
 
 n >= 100 uses the constant-density crowd layout (``layout="disc"`` in 2D,
-``swap="pairs"``). Writes ``docs/benchmarks/scale.md`` and ``scale.png``.
+``swap="pairs"``). Writes ``scale.md`` and ``scale.png`` into ``--out DIR``
+(default ``out/benchmarks``; ``--out docs/benchmarks`` for the shipped table).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import env_throughput  # noqa: E402
 import machine  # noqa: E402
+import report  # noqa: E402
 import stt_step  # noqa: E402
 
 from stt_env import nav2d_v0, nav3d_v0  # noqa: E402
@@ -95,7 +97,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "docs" / "benchmarks" / "scale.md"))
+    report.add_out_argument(ap, "scale.md and scale.png")
     args = ap.parse_args()
     ref_before = machine.reference_seconds()
     print(f"machine reference (10^7 Python additions): {ref_before:.2f} s", flush=True)
@@ -119,7 +121,6 @@ def main() -> None:
                   f"env {rate:10,.0f} agent-steps/s ({lean:10,.0f} with step_infos='arrays')" + (f"; MPE {peer:8,.0f} (x{rate / peer:.0f})" if peer else ""),
                   flush=True)
     ref_after = machine.reference_seconds()
-    out = Path(args.out)
     lines = ["# Speed and scale", "",
              f"One run of `python benchmarks/scale.py` (steps {args.steps}, repeats {args.repeats}), medians; "
              f"machine {platform.machine()}, Python {platform.python_version()}. Goals (issue 6): {GOALS}.",
@@ -140,10 +141,8 @@ def main() -> None:
         lines.append(f"| {r['dim']}D | {r['n']} | {r['act']:.1f} | {r['kernel']:.1f} | {r['env']:,.0f} | "
                      f"{r['lean']:,.0f} | {peer} | {ratio} |")
     lines += ["", "![cost against n](scale.png)", ""]
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text("\n".join(lines))
-    _plot(rows, out.with_suffix(".png"))
-    print(f"wrote {out}")
+    path = report.write(args.out, "scale.md", "\n".join(lines))
+    _plot(rows, path.with_suffix(".png"))
 
 
 def _version(package: str) -> str:

@@ -1,6 +1,6 @@
 """Soak: many env steps over many episodes; resident memory (RSS) and non-finite values.
 
-    python benchmarks/soak.py [--steps 1000000] [--samples 40] [--out docs/benchmarks/soak.md]
+    python benchmarks/soak.py [--steps 1000000] [--samples 40] [--out DIR]
 
 Six drivers run one after another in one process, ``steps / 6`` env steps each:
 random actions, the nominal policy and the STT policy, in the 2D (pymunk) and
@@ -17,7 +17,8 @@ RSS (``/proc/self/statm``, Linux) is sampled ``samples`` times per driver. A
 driver's growth is the largest RSS after its warm-up (its first 5 % of steps)
 minus the RSS at the end of the warm-up; ``BOUND_MB`` is the bound the slow
 test (tests/test_soak.py) holds each driver to. Prints the RSS curve and
-writes it, with the growths, to ``docs/benchmarks/soak.md``.
+writes it, with the growths, to ``soak.md`` in ``--out DIR`` (default
+``out/benchmarks``; ``--out docs/benchmarks`` for the shipped table).
 """
 
 from __future__ import annotations
@@ -29,6 +30,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+import report
 
 from policies import make_policy
 from stt_env import nav2d_v0, nav3d_v0
@@ -102,7 +105,7 @@ def _commit() -> str:
         return "unknown"
 
 
-def report(results: list[dict], command: str) -> str:
+def render(results: list[dict], command: str) -> str:
     total = sum(r["steps"] for r in results)
     lines = [
         "# Soak: env steps over many episodes, RSS and non-finite values",
@@ -140,7 +143,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=1_000_000, help="env steps in all (split over the drivers)")
     ap.add_argument("--samples", type=int, default=40, help="RSS samples per driver")
-    ap.add_argument("--out", default="docs/benchmarks/soak.md")
+    report.add_out_argument(ap, "soak.md")
     ap.add_argument("--policies", default=",".join(sorted({p for p, _ in DRIVERS})),
                     help="comma list of the drivers' policies to run (random, nominal, stt)")
     args = ap.parse_args()
@@ -151,9 +154,7 @@ def main() -> None:
               f"{r['nonfinite_steps']} non-finite, RSS growth {r['growth_mb']:+.2f} MB, {r['seconds']:.0f} s")
         print("   RSS curve (steps: MB): " + ", ".join(f"{k}: {mb:.1f}" for k, mb in r["curve"]))
     command = f"python benchmarks/soak.py --steps {args.steps} --samples {args.samples}"
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(report(results, command))
-    print(f"wrote {args.out}")
+    report.write(args.out, "soak.md", render(results, command))
 
 
 if __name__ == "__main__":

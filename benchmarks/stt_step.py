@@ -1,6 +1,6 @@
 """STT policy compute time per env step for all agents (tube synthesis + control).
 
-    python benchmarks/stt_step.py [--steps 300] [--scale] [--out docs/benchmarks/stt.md]
+    python benchmarks/stt_step.py [--steps 300] [--scale] [--out DIR]
 
 Runs the real policy (``make_policy("stt", env)``) on real observations of
 ``random_swap`` (2D: ``nav2d_v0``, order-1 robots; 3D: ``nav3d_v0``, order-2
@@ -17,8 +17,9 @@ Two figures per row:
   reports (their MATLAB loop over the agents).
 
 The first ``--warmup`` steps (JIT load) are not timed. Medians are quoted
-because the machine is shared; mean +- std are printed too. Writes
-``docs/benchmarks/stt.md``.
+because the machine is shared; mean +- std are printed too. Writes ``stt.md``
+into ``--out DIR`` (default ``out/benchmarks``; ``--out docs/benchmarks`` for the
+shipped table).
 """
 from __future__ import annotations
 
@@ -27,11 +28,11 @@ import platform
 import time
 import warnings
 from contextlib import contextmanager
-from pathlib import Path
 
 import numpy as np
 
 import machine
+import report
 from policies import make_policy
 from stt_env import nav2d_v0, nav3d_v0
 
@@ -191,7 +192,7 @@ def main() -> None:
     ap.add_argument("--scale", action="store_true", help="also n = 100 and 1000")
     ap.add_argument("--dims", default="2,3")
     ap.add_argument("--ns", default=None, help="comma list overriding the n values")
-    ap.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "docs" / "benchmarks" / "stt.md"))
+    report.add_out_argument(ap, "stt.md")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
     ns = [5, 10, 20] + ([100, 1000] if args.scale else [])
@@ -324,9 +325,7 @@ def main() -> None:
         f"{ref_before:.2f} s before the run, {ref_after:.2f} s after.",
         "",
     ]
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text("\n".join(lines))
-    print(f"wrote {args.out}")
+    report.write(args.out, "stt.md", "\n".join(lines))
 
 
 def _numba_version() -> str:

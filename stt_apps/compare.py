@@ -1,27 +1,35 @@
 """Comparison harness: the paper's Part 2 protocol (Table 2 and the success-rate
 figure) and more, run in our envs, plus the Part 1 narrow passage.
 
-    stt-env compare [--quick] [--executor serial|process|ray] [--address ADDR]
-                    [--methods M ...] [--dims D ...] [--ns N ...] [--conditions C ...]
-                    [--seeds N] [--seed-base S]
+    stt-env compare [--quick] [--scenario NAME] [--executor serial|process|ray]
+                    [--methods M ...] [--dims D ...] [--ns N ...] [--obstacles K ...]
+                    [--conditions C ...] [--seeds N] [--seed-base S] [--set KEY=VALUE ...]
 
 Methods run in the same env with the same sensing, dynamics and disturbance;
 each baseline runs as its authors run it (``sbc``, ...) and as the literal
-method (``sbc_literal``, ...; :func:`policy_spec`);
-tasks are ``random_swap`` in 2D and 3D for n in {5, 10, 20} with fixed seeds;
-conditions are nominal, bounded disturbance (one bound for every method,
-independent of dt), unknown dynamics (``dynamics="randomized"``) and both.
+method (``sbc_literal``, ...; :func:`policy_spec`). The default task is
+``random_swap`` in 2D and 3D for n in {5, 10, 20} with 0, 4 and 8 orbiting
+obstacles (its ``n_obstacles``) and fixed seeds; ``--scenario NAME`` runs any
+scenario in the dims it exists in (n and the obstacle count are axes where the
+scenario takes ``n_agents`` / ``n_obstacles``, else its own). Conditions are
+nominal, bounded disturbance (one bound for every method, independent of dt),
+unknown dynamics (``dynamics="randomized"``) and both.
 Per episode we record the policy's compute time per step, strict TRAS success,
 the paper's weaker collision-free flag, arrival time relative to t_c, minimum
 clearances and deadlocks (collision-free but not all in their targets at the
-end of the horizon). Results go to JSON (plots can be redrawn without
-rerunning), a Markdown report and PNG plots.
+end of the horizon). Results go to strict JSON (plots can be redrawn without
+rerunning: ``stt-env compare --replot OUT/comparison.json``), a Markdown report
+and PNG plots.
 
 Finished episodes are appended to ``OUT/episodes.jsonl`` as they complete
 (one JSON line each, flushed and fsynced); rerunning the same command resumes
-an interrupted sweep. A sweep killed while writing a record leaves a last line
-without its newline: it is dropped with a warning and its episode runs again.
-A corrupt line anywhere else raises ``ValueError`` naming the file and line.
+an interrupted sweep. Each record carries the :func:`code_version` that ran it.
+On resume (:func:`read_cache`) nothing is deleted: a record from other code, or
+one that is not a valid record (a missing or wrong-typed metric), is named and
+moved aside with the file (``episodes.jsonl.aside-K``), and its episode runs
+again; a last line half-written at a kill goes to ``episodes.jsonl.partial``;
+a line that is not an episode record at all (not JSON, no job keys) stops the
+sweep with a ``ValueError`` naming the file and line.
 
 This module sits above both ``stt_env`` and ``policies`` (like the CLI); the
 env itself never imports policies.
@@ -29,14 +37,18 @@ env itself never imports policies.
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import json
 import os
 import time
 import warnings
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
+
+from .jsonio import dumps, restore_floats
 
 DISTURBANCE = 0.3  # w_max used in the disturbed conditions, for every method
 CONDITIONS = {
@@ -46,11 +58,13 @@ CONDITIONS = {
     "both": {"dynamics": "randomized", "disturbance": DISTURBANCE},
 }
 BASELINES = ("sbc", "ra_cbf", "wbvc", "orca")
-# Each baseline twice (issue 18): as its authors run it (deadlock resolution and the
-# task-rule tuning, the policy's defaults) and "<name>_literal", the literal method
-# (deadlock_resolution=False: no resolution, pre-issue-18 nominal and gains).
+# Each baseline twice: as its authors run it (deadlock resolution and the task-rule
+# tuning, the policy's defaults) and "<name>_literal", the literal method
+# (deadlock_resolution=False: no resolution, untuned).
 LITERAL = "_literal"
 METHODS = ("stt", *BASELINES, *(b + LITERAL for b in BASELINES), "nominal", "ppo")
+DEFAULT_SCENARIO = "random_swap"
+DEFAULT_OUT = Path("out") / "compare"
 
 
 def policy_spec(method: str) -> tuple[str, dict]:
@@ -64,10 +78,17 @@ def policy_spec(method: str) -> tuple[str, dict]:
     return method, {}
 
 
+def method_names() -> list[str]:
+    """Every method name the comparison (and ``stt-env run --policy``) accepts."""
+    from policies import names
+
+    return sorted({*names(), *METHODS})
+
 
 def supports(method: str, dim: int) -> bool:
-    """Whether ``method`` runs in ``dim`` (PPO: needs the RL extra and a shipped
-    checkpoint of that world; it runs at every n with the env's default layout)."""
+    """Whether ``method`` runs in ``dim`` (PPO: needs its inference dependencies and
+    a shipped checkpoint of that world; it runs at every n with the env's default
+    layout)."""
     if method != "ppo":
         return True
     try:
@@ -87,11 +108,21 @@ SEED_BASE = 1000
 
 @dataclass(frozen=True)
 class Job:
+    """One seeded episode. ``settings`` is the canonical JSON of extra env/scenario
+    keywords (``--set``), ``"{}"`` when none."""
+
     method: str
     dim: int
     n: int
     condition: str
     seed: int
+    scenario: str = DEFAULT_SCENARIO
+    obstacles: int = 0
+    settings: str = "{}"
+
+
+JOB_KEYS = tuple(f.name for f in fields(Job))
+CORE_KEYS = JOB_KEYS[:5]  # what makes a line an episode record at all
 
 
 @dataclass(frozen=True)
@@ -101,23 +132,65 @@ class Plan:
     ns: tuple[int, ...] = (5, 10, 20)
     conditions: tuple[str, ...] = tuple(CONDITIONS)
     seeds: tuple[int, ...] = tuple(range(SEED_BASE, SEED_BASE + 25))
+    scenario: str = DEFAULT_SCENARIO
+    obstacles: tuple[int, ...] = (0,)
+    settings: str = "{}"
+
+    @classmethod
+    def full(cls) -> "Plan":
+        """The study of ``stt-env compare``: every method, 2D and 3D, n = 5, 10, 20,
+        0, 4 and 8 orbiting obstacles, four conditions, 25 seeds."""
+        return cls(obstacles=(0, 4, 8))
 
     @classmethod
     def quick(cls) -> "Plan":
-        """A CI-sized sweep: 2D, n = 5, two seeds, nominal and disturbed."""
+        """A CI-sized sweep: 2D, n = 5, no obstacles, two seeds, nominal and disturbed."""
         return cls(dims=(2,), ns=(5,), conditions=("nominal", "disturbance"),
                    seeds=(SEED_BASE, SEED_BASE + 1))
 
     def jobs(self) -> list[Job]:
-        return [Job(m, d, n, c, s) for d in self.dims for n in self.ns for c in self.conditions
+        return [Job(m, d, n, c, s, self.scenario, k, self.settings)
+                for d in self.dims for n in self.ns for k in self.obstacles for c in self.conditions
                 for m in self.methods if supports(m, d) for s in self.seeds]
+
+    def skipped(self) -> list[tuple[str, int]]:
+        """``(method, dim)`` pairs of the plan that cannot run here (see :func:`supports`)."""
+        return [(m, d) for m in self.methods for d in self.dims if not supports(m, d)]
+
+
+def scenario_axes(name: str, dim: int) -> dict:
+    """What ``stt-env compare --scenario name`` can vary in ``dim``: ``n`` and
+    ``obstacles`` are ``None`` where the scenario takes ``n_agents`` /
+    ``n_obstacles`` (any count), else the scenario's own fixed count;
+    ``default_n`` / ``default_obstacles`` are the scenario's defaults."""
+    from stt_env import scenarios
+
+    task = scenarios.make(name, dim=dim, rng=0)
+    kws = scenarios.valid_kwargs(name)
+    n0, k0 = int(task.n_agents), int(len(task.obstacles.radius))
+    return {"n": None if "n_agents" in kws else n0, "obstacles": None if "n_obstacles" in kws else k0,
+            "default_n": n0, "default_obstacles": k0}
+
+
+def env_kwargs(job: Job) -> dict:
+    """The env keywords of a job: scenario, condition, ``--set`` settings, and the
+    counts where the scenario takes them."""
+    from stt_env import scenarios
+
+    kws = scenarios.valid_kwargs(job.scenario)
+    kw = {"scenario": job.scenario, **CONDITIONS[job.condition], **json.loads(job.settings)}
+    if "n_agents" in kws:
+        kw["n_agents"] = job.n
+    if "n_obstacles" in kws:
+        kw["n_obstacles"] = job.obstacles
+    return kw
 
 
 def _make_env(job: Job):
     from stt_env import nav2d_v0, nav3d_v0
 
     mod = nav3d_v0 if job.dim == 3 else nav2d_v0
-    return mod.parallel_env(scenario="random_swap", n_agents=job.n, **CONDITIONS[job.condition])
+    return mod.parallel_env(**env_kwargs(job))
 
 
 def _episode(job: Job, env=None):
@@ -132,6 +205,42 @@ def _episode(job: Job, env=None):
         warnings.simplefilter("ignore")
         policy = make_policy(name, env, **kwargs)
         return run_episode(env, policy, seed=job.seed, policy_name=job.method)
+
+
+# --- the episode record ------------------------------------------------------
+# Bump RECORD_FORMAT when run_job's record changes; code_version() hashes it with
+# the sources that decide an episode's numbers, so a cache from other code is never
+# taken for this code's results.
+RECORD_FORMAT = 2
+VERSIONED_SOURCES = ("stt_env", "policies", "stt_apps/evaluation.py", "stt_apps/metrics.py")
+FLOAT = (int, float)
+# every metric of a record and the types it may hold (None: not defined for the episode)
+METRIC_TYPES = {
+    "success": (bool,), "collision_free": (bool,), "all_reached_by_tc": (bool,), "deadlock": (bool,),
+    "arrival_over_tc": (*FLOAT, type(None)), "fraction_arrived": FLOAT,
+    "min_clearance_agents": FLOAT, "min_clearance_obstacles": FLOAT,
+    "act_ms_mean": (*FLOAT, type(None)), "act_ms_std": (*FLOAT, type(None)), "steps": (int,),
+    "certificate": (bool, type(None)), "certificate_failed": (list, type(None)),
+    "code_version": (str,),
+}
+JOB_TYPES = {"method": (str,), "dim": (int,), "n": (int,), "condition": (str,), "seed": (int,),
+             "scenario": (str,), "obstacles": (int,), "settings": (str,)}
+FLOAT_KEYS = tuple(k for k, types in METRIC_TYPES.items() if float in types)
+
+
+@functools.lru_cache(maxsize=1)
+def code_version() -> str:
+    """A short hash of the code that decides an episode's numbers (the env, the
+    policies and their shipped checkpoints, the episode runner and metrics) and of
+    the record format."""
+    root = Path(__file__).resolve().parents[1]
+    digest = hashlib.sha256(f"record format {RECORD_FORMAT}".encode())
+    for part in VERSIONED_SOURCES:
+        path = root / part
+        for f in sorted(path.rglob("*")) if path.is_dir() else [path]:
+            if f.is_file() and f.suffix in (".py", ".zip", ".json") and "__pycache__" not in f.parts:
+                digest.update(str(f.relative_to(root)).encode() + b"\0" + f.read_bytes())
+    return digest.hexdigest()[:12]
 
 
 def run_job(job: Job) -> dict:
@@ -151,10 +260,32 @@ def run_job(job: Job) -> dict:
         "fraction_arrived": m["arrived"],
         **{key: m[key] for key in ("min_clearance_agents", "min_clearance_obstacles",
                                    "act_ms_mean", "act_ms_std")},
-        "steps": res.summary["steps"],
+        "steps": int(res.summary["steps"]),
         "certificate": None if cert is None else bool(cert["holds"]),
         "certificate_failed": None if cert is None else list(cert["failed"]),
+        "code_version": code_version(),
     }
+
+
+def record_problem(rec: dict) -> str | None:
+    """Why ``rec`` is not a valid episode record of this code (``None`` if it is).
+    Non-finite floats arrive as the strings of :mod:`stt_apps.jsonio`."""
+    for key, types in {**JOB_TYPES, **METRIC_TYPES}.items():
+        if key not in rec:
+            return f"no {key!r}"
+        value = restore_floats(rec[key]) if key in FLOAT_KEYS else rec[key]
+        if not isinstance(value, types) or (bool not in types and isinstance(value, bool)):
+            return f"{key!r} is {value!r}, not {' or '.join(t.__name__ for t in types)}"
+    if rec["certificate_failed"] is not None and not all(isinstance(x, str) for x in rec["certificate_failed"]):
+        return f"'certificate_failed' is {rec['certificate_failed']!r}, not a list of names"
+    return None
+
+
+def from_json_record(rec: dict) -> dict:
+    """A record as read from JSON: non-finite floats restored, and the job keys a
+    record of an older format lacks filled with their defaults."""
+    out = {**{f.name: f.default for f in fields(Job)[len(CORE_KEYS):]}, **rec}
+    return {k: restore_floats(v) if k in FLOAT_KEYS else v for k, v in out.items()}
 
 
 def _iter_serial(jobs, workers, address):
@@ -201,89 +332,101 @@ EXECUTORS = {"serial": _iter_serial, "process": _iter_process, "ray": _iter_ray}
 
 def _job_key(job_or_record) -> tuple:
     get = job_or_record.get if isinstance(job_or_record, dict) else lambda k: getattr(job_or_record, k)
-    return tuple(get(k) for k in Job.__annotations__)
+    return tuple(get(k) for k in JOB_KEYS)
 
 
-def _progress_factory(enabled: bool):
-    try:
-        from tqdm import tqdm
-    except ImportError:
-        tqdm = None
-
-    class _Null:
-        def __init__(self, it=None, total=None):
-            self.it = it
-
-        def __iter__(self):
-            return iter(self.it)
-
-        def __enter__(self):
-            return self
-
-        def __exit__(self, *exc):
-            return False
-
-        def update(self, k):
-            pass
-
-    def progress(it=None, total=None):
-        if enabled and tqdm is not None:
-            return tqdm(it, total=total, desc="episodes", unit="ep", smoothing=0.05)
-        return _Null(it, total)
-
-    return progress
+def _aside_path(path: Path) -> Path:
+    k = 1
+    while path.with_name(f"{path.name}.aside-{k}").exists():
+        k += 1
+    return path.with_name(f"{path.name}.aside-{k}")
 
 
 def read_cache(path: str | Path) -> dict[tuple, dict]:
-    """The finished episodes of a sweep's JSON-lines cache, by job key.
+    """The finished episodes of a sweep's JSON-lines cache that this code can reuse,
+    by job key; nothing in the file is ever deleted.
 
-    A last line without its newline is a record the sweep was killed while
-    writing: if it does not parse it is dropped (with a warning) and cut from
-    the file, so its episode runs again and the next record starts on a line
-    of its own. Any other line that is not a JSON record of a job raises
-    ``ValueError`` naming the file and the line number."""
+    * A line that is not JSON, or not a JSON object with the job keys (a JSON
+      array, say), raises ``ValueError`` naming the file and the line; the file
+      is left as it is.
+    * A record from other code (its ``code_version`` differs or is missing) or
+      one that fails :func:`record_problem` is named in a warning; the whole file
+      is moved aside to ``<file>.aside-K`` and the reusable records are written
+      back, so those episodes run again.
+    * A last line without its newline that does not parse is the record a sweep
+      was killed while writing: it is moved to ``<file>.partial`` (with a warning)
+      and its episode runs again; a complete one only gets its newline."""
     path = Path(path)
     if not path.exists():
         return {}
     data = path.read_bytes()
     lines = data.split(b"\n")
     tail = lines.pop()  # b"" when the file ends with a newline
+    partial = False
+    if tail.strip():
+        try:
+            json.loads(tail)
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            partial = True
+        else:
+            lines.append(tail)
     done: dict[tuple, dict] = {}
-
-    def parse(raw: bytes, number: int) -> dict:
+    kept: list[bytes] = []
+    stale, invalid = [], []
+    version = code_version()
+    for number, raw in enumerate(lines, 1):
+        if not raw.strip():
+            continue
         try:
             rec = json.loads(raw)
         except (json.JSONDecodeError, UnicodeDecodeError) as err:
             raise ValueError(f"{path}, line {number}: corrupt record ({err}); remove or repair "
                              f"that line to resume") from None
-        if not isinstance(rec, dict) or any(k not in rec for k in Job.__annotations__):
-            raise ValueError(f"{path}, line {number}: not an episode record (needs the keys "
-                             f"{list(Job.__annotations__)})")
-        return rec
-
-    for number, raw in enumerate(lines, 1):
-        if raw.strip():
-            rec = parse(raw, number)
-            done[_job_key(rec)] = rec
-    if tail.strip():
-        try:
-            rec = parse(tail, len(lines) + 1)
-        except ValueError:
-            warnings.warn(f"{path}, line {len(lines) + 1}: dropped a half-written last record "
-                          f"(the sweep was killed while writing it); its episode runs again",
-                          RuntimeWarning, stacklevel=2)
-            with open(path, "r+b") as f:
-                f.truncate(len(data) - len(tail))
-        else:  # complete but for its newline
-            done[_job_key(rec)] = rec
-            with open(path, "ab") as f:
-                f.write(b"\n")
+        if not isinstance(rec, dict) or any(k not in rec for k in CORE_KEYS):
+            raise ValueError(f"{path}, line {number}: not an episode record (a JSON object with "
+                             f"the keys {list(CORE_KEYS)}, one per line)")
+        problem = record_problem(rec)
+        if problem is None and rec["code_version"] != version:
+            stale.append(f"line {number} ({rec['code_version']})")
+        elif problem is not None and "code_version" not in rec:
+            stale.append(f"line {number} (no code version)")
+        elif problem is not None:
+            invalid.append(f"line {number}: {problem}")
+        else:
+            done[_job_key(rec)] = from_json_record(rec)
+            kept.append(raw)
+    if partial:
+        with open(path.with_name(path.name + ".partial"), "ab") as f:
+            f.write(tail + b"\n")
+        warnings.warn(f"{path}, line {len(lines) + 1}: a half-written last record (the sweep was "
+                      f"killed while writing it) moved to {path.name}.partial; its episode runs again",
+                      RuntimeWarning, stacklevel=2)
+    if stale or invalid:
+        aside = _aside_path(path)
+        what = []
+        if stale:
+            what.append(f"{len(stale)} record(s) from other code than this ({version}): "
+                        + ", ".join(stale[:5]) + (" ..." if len(stale) > 5 else ""))
+        if invalid:
+            what.append(f"{len(invalid)} invalid record(s): " + "; ".join(invalid[:5])
+                        + (" ..." if len(invalid) > 5 else ""))
+        os.replace(path, aside)
+        path.write_bytes(b"".join(raw + b"\n" for raw in kept))
+        warnings.warn(f"{path}: " + "; ".join(what) + f". The file was moved to {aside.name} and "
+                      f"the {len(kept)} reusable record(s) written back; those episodes run again",
+                      RuntimeWarning, stacklevel=2)
+    elif partial:
+        with open(path, "r+b") as f:
+            f.truncate(len(data) - len(tail))
+    elif tail.strip():  # complete but for its newline
+        with open(path, "ab") as f:
+            f.write(b"\n")
     return done
 
 
 def _append(sink, rec: dict) -> None:
     """One record, one line, on disk before the next episode starts."""
-    sink.write(json.dumps(rec) + "\n")
+    sink.write(dumps(rec) + "\n")
     sink.flush()
     os.fsync(sink.fileno())
 
@@ -294,7 +437,10 @@ def run_plan(plan: Plan, executor: str = "serial", workers: int = 2, address: st
 
     ``cache``: a JSON-lines file; each finished episode is appended as it
     completes, and jobs already in it are not run again, so an interrupted
-    sweep resumes where it stopped (:func:`read_cache`)."""
+    sweep resumes where it stopped (:func:`read_cache`). ``progress``: a tqdm
+    bar over the episodes still to run."""
+    from tqdm import tqdm
+
     if executor not in EXECUTORS:
         raise ValueError(f"unknown executor {executor!r}; valid: {', '.join(EXECUTORS)}")
     jobs = plan.jobs()
@@ -305,11 +451,12 @@ def run_plan(plan: Plan, executor: str = "serial", workers: int = 2, address: st
         Path(cache).parent.mkdir(parents=True, exist_ok=True)
     sink = open(cache, "a") if cache is not None else None  # noqa: SIM115 - closed below
     try:
-        with _progress_factory(progress)(total=len(todo)) as bar:
+        with tqdm(total=len(todo), desc="episodes", unit="ep", smoothing=0.05,
+                  disable=not progress or not todo) as bar:
             for pos, rec in EXECUTORS[executor]([jobs[i] for i in todo], workers, address):
-                out[todo[pos]] = rec
                 if sink is not None:
                     _append(sink, rec)
+                out[todo[pos]] = from_json_record(json.loads(dumps(rec)))
                 bar.update(1)
     finally:
         if sink is not None:
@@ -318,24 +465,29 @@ def run_plan(plan: Plan, executor: str = "serial", workers: int = 2, address: st
 
 
 # --- aggregation and report -------------------------------------------------
+CELL = ("method", "dim", "n", "obstacles", "condition")
+
+
 def aggregate(records: list[dict]) -> list[dict]:
-    """One row per (method, dim, n, condition)."""
+    """One row per (method, dim, n, obstacles, condition)."""
     groups: dict[tuple, list[dict]] = {}
-    for r in records:
-        groups.setdefault((r["method"], r["dim"], r["n"], r["condition"]), []).append(r)
+    for r in map(from_json_record, records):
+        groups.setdefault(tuple(r[k] for k in CELL), []).append(r)
     rows = []
-    for (method, dim, n, cond), rs in sorted(groups.items()):
+    for key, rs in sorted(groups.items()):
         arrival = [r["arrival_over_tc"] for r in rs if r["arrival_over_tc"] is not None]
         certs = [r["certificate"] for r in rs if r.get("certificate") is not None]
+        act = [r["act_ms_mean"] for r in rs if r["act_ms_mean"] is not None]
         rows.append({
-            "method": method, "dim": dim, "n": n, "condition": cond, "runs": len(rs),
+            **dict(zip(CELL, key)), "scenario": rs[0]["scenario"], "runs": len(rs),
             "success_rate": float(np.mean([r["success"] for r in rs])),
             "collision_free_rate": float(np.mean([r["collision_free"] for r in rs])),
             "deadlock_rate": float(np.mean([r["deadlock"] for r in rs])),
             "arrival_over_tc": float(np.mean(arrival)) if arrival else None,
             "min_clearance_agents": float(np.min([r["min_clearance_agents"] for r in rs])),
-            "act_ms_mean": float(np.mean([r["act_ms_mean"] for r in rs])),
-            "act_ms_std": float(np.std([r["act_ms_mean"] for r in rs])),
+            "min_clearance_obstacles": float(np.min([r["min_clearance_obstacles"] for r in rs])),
+            "act_ms_mean": float(np.mean(act)) if act else None,
+            "act_ms_std": float(np.std(act)) if act else None,
             "certificate_rate": float(np.mean(certs)) if certs else None,
         })
     return rows
@@ -345,29 +497,46 @@ def _fmt_pct(x):
     return f"{100 * x:.0f} %"
 
 
+def plan_from_json(data: dict) -> Plan:
+    """The :class:`Plan` of a ``comparison.json`` (an older file lacks the later axes)."""
+    known = {f.name for f in fields(Plan)}
+    kw = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items() if k in known}
+    return Plan(**kw)
+
+
 def write_report(records: list[dict], plan: Plan, out_dir: Path, wall_seconds: float,
                  narrow: dict | None = None) -> Path:
+    """``comparison.md``, ``comparison.json`` (strict JSON) and the PNG plots in ``out_dir``."""
+    from .metrics import fmt_length
+
     rows = aggregate(records)
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "comparison.json").write_text(json.dumps(
+    (out_dir / "comparison.json").write_text(dumps(
         {"plan": asdict(plan), "records": records, "rows": rows, "narrow_passage": narrow,
-         "wall_seconds": wall_seconds}, indent=1))
-    _plots(rows, plan, out_dir)
+         "wall_seconds": wall_seconds, "code_version": code_version()}, indent=1))
+    plots(rows, plan, out_dir)
+    settings = json.loads(plan.settings)
     lines = [
         "# Comparison: STT against the baselines in the same env",
         "",
-        "Regenerate with `stt-env compare` (this file, `comparison.json` and the PNGs);",
-        "`stt-env compare --quick` is the CI-sized version.",
+        "Regenerate with `stt-env compare --out DIR` (this file, `comparison.json` and the PNGs);",
+        "`stt-env compare --quick` is the CI-sized version; `stt-env compare --replot "
+        "DIR/comparison.json` redraws them from the JSON.",
         "",
-        f"* Task: `random_swap`, {len(plan.seeds)} seeded runs per cell, seeds "
-        f"{plan.seeds[0]}–{plan.seeds[-1]}; dims {list(plan.dims)}; n in {list(plan.ns)}.",
+        f"* Task: `{plan.scenario}`" + (f" with {', '.join(f'{k}={v}' for k, v in settings.items())}"
+                                         if settings else "")
+        + f", {len(plan.seeds)} seeded runs per cell, seeds "
+        f"{plan.seeds[0]}–{plan.seeds[-1]}; dims {list(plan.dims)}; n in {list(plan.ns)}; "
+        f"obstacles in {list(plan.obstacles)}"
+        + (" (random_swap: balls orbiting the centre, `n_obstacles`)." if plan.scenario == "random_swap"
+           else "."),
         f"* Conditions: {', '.join(plan.conditions)} (disturbance bound w_max = {DISTURBANCE}, "
         "the same for every method, independent of dt).",
         "* PPO: the shipped checkpoint of each world (docs/ppo/README.md), in "
         f"{', '.join(f'{d}D' for d in plan.dims if supports('ppo', d)) or 'no world'} here, at every n with"
         " the env's default observation layout (re-packed into its training layout).",
         "* Baselines run twice: `<name>` as their authors run them (deadlock resolution and the"
-        " task-rule tuning of each card, issue 18) and `<name>_literal`, the literal method"
+        " task-rule tuning of each card) and `<name>_literal`, the literal method"
         " (`deadlock_resolution=False`: no resolution, untuned), the paper's setting. Time per"
         " step includes the deadlock logic (it runs inside `act`).",
         "* Success = no contact and every agent in its target from its t_c on (strict TRAS);"
@@ -379,29 +548,36 @@ def write_report(records: list[dict], plan: Plan, out_dir: Path, wall_seconds: f
         "",
     ]
     conds = [c for c in plan.conditions if c == "nominal"] or list(plan.conditions[:1])
+    k0 = plan.obstacles[0]
+    lines += [f"Condition {conds[0]}, {k0} obstacles.", ""]
     header = "| method | " + " | ".join(f"{d}D n={n}" for d in plan.dims for n in plan.ns) + " |"
     lines += [header, "|---|" + "---:|" * (len(plan.dims) * len(plan.ns))]
-    by = {(r["method"], r["dim"], r["n"], r["condition"]): r for r in rows}
+    by = {tuple(r[k] for k in CELL): r for r in rows}
     for m in plan.methods:
         cells = []
         for d in plan.dims:
             for n in plan.ns:
-                r = by.get((m, d, n, conds[0]))
+                r = by.get((m, d, n, k0, conds[0]))
                 paper = PAPER_TABLE2_MS.get((policy_spec(m)[0], d), {}).get(n)
-                cell = "–" if r is None else f"{r['act_ms_mean']:.3f} ± {r['act_ms_std']:.3f}"
-                cells.append(cell + (f" [{paper}]" if paper is not None else ""))
+                cell = ("–" if r is None or r["act_ms_mean"] is None
+                        else f"{r['act_ms_mean']:.3f} ± {r['act_ms_std']:.3f}")
+                cells.append(cell + (f" [{paper}]" if paper is not None and k0 == 0 else ""))
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
+
     def rate_table(metric, methods):
-        """One row per (method, dim, n), one column per condition; "–" where not run."""
-        out = ["| method | dim | n | " + " | ".join(plan.conditions) + " |",
-               "|---|---:|---:|" + "---:|" * len(plan.conditions)]
+        """One row per (method, dim, n, obstacles), one column per condition; "–" where not run."""
+        out = ["| method | dim | n | obstacles | " + " | ".join(plan.conditions) + " |",
+               "|---|---:|---:|---:|" + "---:|" * len(plan.conditions)]
         for m in methods:
             for d in plan.dims:
                 for n in plan.ns:
-                    vals = [by.get((m, d, n, c)) for c in plan.conditions]
-                    out.append(f"| {m} | {d} | {n} | " + " | ".join(
-                        "–" if v is None or v[metric] is None else _fmt_pct(v[metric])
-                        for v in vals) + " |")
+                    for k in plan.obstacles:
+                        vals = [by.get((m, d, n, k, c)) for c in plan.conditions]
+                        if all(v is None for v in vals):
+                            continue
+                        out.append(f"| {m} | {d} | {n} | {k} | " + " | ".join(
+                            "–" if v is None or v[metric] is None else _fmt_pct(v[metric])
+                            for v in vals) + " |")
         return out
 
     for metric, title in (("success_rate", "Strict TRAS success rate"),
@@ -416,12 +592,14 @@ def write_report(records: list[dict], plan: Plan, out_dir: Path, wall_seconds: f
                   "(`stt_apps.evaluation.tube_certificate`): tubes in their targets from t_c on, "
                   "off obstacles, pairwise disjoint, positive radii, every whole body inside "
                   "its tube.", "", *rate_table("certificate_rate", tubed)]
-    lines += ["", "## Arrival time / t_c (mean over arrived agents) and min agent clearance (m)", ""]
-    lines += ["| method | dim | n | condition | arrival / t_c | min clearance |", "|---|---:|---:|---|---:|---:|"]
+    lines += ["", "## Arrival time / t_c (mean over arrived agents) and min clearances (m)", ""]
+    lines += ["| method | dim | n | obstacles | condition | arrival / t_c | min clearance agents "
+              "| min clearance obstacles |", "|---|---:|---:|---:|---|---:|---:|---:|"]
     for r in rows:
         arr = "–" if r["arrival_over_tc"] is None else f"{r['arrival_over_tc']:.2f}"
-        lines.append(f"| {r['method']} | {r['dim']} | {r['n']} | {r['condition']} | {arr} | "
-                     f"{r['min_clearance_agents']:.3f} |")
+        lines.append(f"| {r['method']} | {r['dim']} | {r['n']} | {r['obstacles']} | {r['condition']} | "
+                     f"{arr} | {fmt_length(r['min_clearance_agents'])} | "
+                     f"{fmt_length(r['min_clearance_obstacles'])} |")
     if narrow:
         lines += ["", "## Narrow passage (paper Part 1)", "",
                   "![narrow passage](narrow_passage.png)", "",
@@ -436,43 +614,26 @@ def write_report(records: list[dict], plan: Plan, out_dir: Path, wall_seconds: f
     return path
 
 
-def _plots(rows: list[dict], plan: Plan, out_dir: Path) -> None:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+def replot(json_path: str | Path, out_dir: str | Path | None = None) -> list[Path]:
+    """Redraw the PNG plots of a ``comparison.json`` without running anything
+    (into its own directory unless ``out_dir`` is given); returns the files."""
+    json_path = Path(json_path)
+    data = json.loads(json_path.read_text())
+    out = json_path.parent if out_dir is None else Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    plan = plan_from_json(data["plan"])
+    return plots(aggregate(data["records"]), plan, out)
 
-    by = {(r["method"], r["dim"], r["n"], r["condition"]): r for r in rows}
-    fig = Figure(figsize=(4.0 * len(plan.dims) * len(plan.ns), 3.6), dpi=100)
-    FigureCanvasAgg(fig)
-    width = 0.8 / max(len(plan.methods), 1)
-    panels = [(d, n) for d in plan.dims for n in plan.ns]
-    for i, (d, n) in enumerate(panels):
-        ax = fig.add_subplot(1, len(panels), i + 1)
-        x = np.arange(len(plan.conditions))
-        for j, m in enumerate(plan.methods):
-            vals = [by.get((m, d, n, c), {}).get("success_rate", np.nan) for c in plan.conditions]
-            ax.bar(x + j * width, 100 * np.array(vals), width, label=m)
-        ax.set_xticks(x + 0.4 - width / 2, plan.conditions, rotation=20, fontsize=7)
-        ax.set_ylim(0, 105)
-        ax.set_title(f"{d}D, n = {n}: strict TRAS success (%)", fontsize=9)
-    fig.axes[0].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out_dir / "success_rates.png")
 
-    fig = Figure(figsize=(4.5 * len(plan.dims), 3.6), dpi=100)
-    FigureCanvasAgg(fig)
-    cond = plan.conditions[0]
-    for i, d in enumerate(plan.dims):
-        ax = fig.add_subplot(1, len(plan.dims), i + 1)
-        for m in plan.methods:
-            ys = [by.get((m, d, n, cond), {}).get("act_ms_mean", np.nan) for n in plan.ns]
-            ax.plot(plan.ns, ys, "o-", label=m)
-        ax.set_yscale("log")
-        ax.set_xlabel("agents n")
-        ax.set_ylabel("policy time per step (ms)")
-        ax.set_title(f"{d}D, {cond}", fontsize=9)
-    fig.axes[0].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out_dir / "time_per_step.png")
+def plots(rows: list[dict], plan: Plan, out_dir: Path) -> list[Path]:
+    """``success_rates.png`` and ``time_per_step.png`` of aggregated rows."""
+    from .plotting import success_rate_figure, time_per_step_figure
+
+    out_dir = Path(out_dir)
+    paths = [out_dir / "success_rates.png", out_dir / "time_per_step.png"]
+    success_rate_figure(rows, plan, paths[0])
+    time_per_step_figure(rows, plan, paths[1])
+    return paths
 
 
 def narrow_passage_study(out_dir: Path, methods=("sbc_literal", "sbc", "stt"), seed: int = 0) -> dict:
@@ -516,32 +677,75 @@ def narrow_passage_study(out_dir: Path, methods=("sbc_literal", "sbc", "stt"), s
     return out
 
 
+AXIS_KEYWORDS = ("scenario", "n_agents", "n_obstacles", "dynamics", "disturbance")
+
+
 def plan_from_args(args) -> Plan:
-    """The plan of ``stt-env compare``: the full or ``--quick`` plan, narrowed
-    by ``--methods``, ``--dims``, ``--ns``, ``--conditions`` and re-seeded by
-    ``--seeds N`` / ``--seed-base S`` (seeds S … S+N−1)."""
-    plan = Plan.quick() if args.quick else Plan()
-    for key in ("methods", "dims", "ns", "conditions"):
+    """The plan of ``stt-env compare``, every argument checked before any episode
+    runs (``ValueError`` naming the argument and what it accepts): the full or
+    ``--quick`` plan of ``--scenario`` (default random_swap), narrowed by
+    ``--methods``, ``--dims``, ``--ns``, ``--obstacles``, ``--conditions``,
+    re-seeded by ``--seeds N`` / ``--seed-base S`` (seeds S … S+N−1), with
+    ``--set`` keywords for every env."""
+    from stt_env import scenarios
+
+    scenario = scenarios.check_name(getattr(args, "scenario", None) or DEFAULT_SCENARIO)
+    plan = Plan.quick() if args.quick else Plan.full()
+    valid_dims = scenarios.dims(scenario)
+    if scenario != DEFAULT_SCENARIO:
+        axes = scenario_axes(scenario, valid_dims[0])
+        plan = replace(plan, scenario=scenario, ns=(axes["default_n"],),
+                       obstacles=(axes["default_obstacles"],),
+                       dims=valid_dims[:1] if args.quick else valid_dims)
+    for key in ("methods", "dims", "ns", "obstacles", "conditions"):
         value = getattr(args, key, None)
         if value:
             plan = replace(plan, **{key: tuple(value)})
+    bad = [d for d in plan.dims if d not in valid_dims]
+    if bad:
+        raise ValueError(f"--dims {bad}: scenario {scenario!r} exists in {list(valid_dims)} only")
+    for d in plan.dims:
+        axes = scenario_axes(scenario, d)
+        for key, flag, word in (("n", "--ns", "agents"), ("obstacles", "--obstacles", "obstacles")):
+            fixed, chosen = axes[key], getattr(plan, "ns" if key == "n" else key)
+            if fixed is not None and set(chosen) != {fixed}:
+                raise ValueError(f"{flag} {list(chosen)}: scenario {scenario!r} has a fixed number of "
+                                 f"{word} ({fixed}) in {d}D")
     bad = [c for c in plan.conditions if c not in CONDITIONS]
     if bad:
-        raise ValueError(f"unknown condition(s) {bad}; valid: {list(CONDITIONS)}")
+        raise ValueError(f"--conditions: unknown condition(s) {bad}; valid: {list(CONDITIONS)}")
+    valid = method_names()
+    bad = [m for m in plan.methods if m not in valid]
+    if bad:
+        raise ValueError(f"--methods: unknown method(s) {bad}; valid: {valid}")
     for m in plan.methods:
         policy_spec(m)
+    for name, values, low in (("--ns", plan.ns, 1), ("--obstacles", plan.obstacles, 0)):
+        if any(v < low for v in values):
+            raise ValueError(f"{name} {list(values)}: every value must be an integer >= {low}")
     base = getattr(args, "seed_base", None)
     count = args.seeds if args.seeds is not None else (len(plan.seeds) if base is not None else None)
     if count is not None:
+        if count < 1 or (base is not None and base < 0):
+            raise ValueError(f"--seeds {count} / --seed-base {base}: need at least 1 seed and a base >= 0")
         start = SEED_BASE if base is None else int(base)
         plan = replace(plan, seeds=tuple(range(start, start + count)))
+    settings = dict(getattr(args, "settings", None) or {})
+    axis = sorted(set(settings) & set(AXIS_KEYWORDS))
+    if axis:
+        raise ValueError(f"--set {axis}: these are axes of the comparison; use --scenario, --ns, "
+                         f"--obstacles or --conditions")
+    plan = replace(plan, settings=json.dumps(settings, sort_keys=True))
+    for d in plan.dims:  # every env keyword checked now, not when its first job starts
+        _make_env(Job(plan.methods[0], d, plan.ns[0], plan.conditions[0], plan.seeds[0],
+                      plan.scenario, plan.obstacles[0], plan.settings))
     return plan
 
 
 def deadlock_figure(path: str | Path, seed: int = 6000, n: int = 10, dim: int = 2) -> dict:
     """Each baseline literal (top row) and with its deadlock resolution
-    (bottom row) at the end of one random_swap episode (issue 18's evidence of
-    where the literal methods stall). Returns each panel's strict success."""
+    (bottom row) at the end of one random_swap episode (where the literal
+    methods stall). Returns each panel's strict success."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -568,21 +772,36 @@ def deadlock_figure(path: str | Path, seed: int = 6000, n: int = 10, dim: int = 
     return out
 
 
-def compare_main(args) -> int:
-    plan = plan_from_args(args)
-    print(f"seeds: {list(plan.seeds)}")
-    print(f"{len(plan.jobs())} episodes: methods {list(plan.methods)}, dims {list(plan.dims)}, "
-          f"n {list(plan.ns)}, conditions {list(plan.conditions)}; executor {args.executor}")
+def compare_main(args, plan: Plan | None = None) -> int:
+    """``stt-env compare``: run the plan (``plan`` or :func:`plan_from_args`; resuming
+    ``OUT/episodes.jsonl``) and write the report, or with ``--replot FILE`` only
+    redraw the plots of a JSON."""
+    if getattr(args, "replot", None):
+        for path in replot(args.replot, args.out):
+            print(f"wrote {path}")
+        return 0
+    plan = plan_from_args(args) if plan is None else plan
+    out = Path(args.out or DEFAULT_OUT)
+    jobs = plan.jobs()
+    print(f"{len(jobs)} episodes: {plan.scenario}, methods {list(plan.methods)}, dims {list(plan.dims)}, "
+          f"n {list(plan.ns)}, obstacles {list(plan.obstacles)}, conditions {list(plan.conditions)}, "
+          f"seeds {plan.seeds[0]}-{plan.seeds[-1]}; executor {args.executor}; code {code_version()}")
+    skipped = plan.skipped()
+    if skipped:
+        print("not run here: " + ", ".join(f"{m} in {d}D" for m, d in skipped)
+              + " (ppo needs its inference dependencies and a shipped checkpoint of the world)")
     t0 = time.perf_counter()
-    cache = Path(args.out) / "episodes.jsonl"
     records = run_plan(plan, args.executor, args.workers, args.address,
-                       progress=not args.no_progress, cache=cache)
-    narrow = None if args.quick or getattr(args, "no_narrow", False) else narrow_passage_study(Path(args.out))
+                       progress=not args.no_progress, cache=out / "episodes.jsonl")
+    narrow = None
+    if not args.quick and not getattr(args, "no_narrow", False) and plan.scenario == DEFAULT_SCENARIO:
+        narrow = narrow_passage_study(out)
     wall = time.perf_counter() - t0
-    path = write_report(records, plan, Path(args.out), wall, narrow)
+    path = write_report(records, plan, out, wall, narrow)
     for r in aggregate(records):
-        print(f"{r['method']:>8} {r['dim']}D n={r['n']:<3} {r['condition']:<16} success "
-              f"{_fmt_pct(r['success_rate']):>5}  collision-free {_fmt_pct(r['collision_free_rate']):>5}  "
-              f"{r['act_ms_mean']:.3f} ms/step")
+        ms = "–" if r["act_ms_mean"] is None else f"{r['act_ms_mean']:.3f}"
+        print(f"{r['method']:>14} {r['dim']}D n={r['n']:<3} obstacles={r['obstacles']:<3} "
+              f"{r['condition']:<16} success {_fmt_pct(r['success_rate']):>5}  "
+              f"collision-free {_fmt_pct(r['collision_free_rate']):>5}  {ms} ms/step")
     print(f"wrote {path}")
     return 0

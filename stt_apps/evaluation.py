@@ -8,6 +8,14 @@ The certificate checks at every step the claims of Theorem 1 (theorem_tube)
 obstacle states from the env: it is evaluation tooling, not part of the policy.
 A policy exposes tubes as ``policy.tubes = (centres (n, d), radii (n,))``,
 describing the tube at the instant of the observation it just acted on.
+
+Positions, obstacles and targets are the env's float64 state. A policy computes
+its tubes from float32 observations, so a tube that is exactly clear of what it
+observed can be off the true state by the float32 rounding of the positions:
+the checks that compare a tube with the true state (tube off obstacles, output
+and body inside the tube) allow :func:`observation_tolerance`; tube against
+tube, tube against target and the radius are exact (docs/decisions.md,
+"The tube certificate's tolerance").
 """
 
 from __future__ import annotations
@@ -17,7 +25,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .metrics import act_times
+from .jsonio import jsonable
+from .metrics import act_times, fmt_length
 
 
 @dataclass
@@ -48,16 +57,21 @@ class EpisodeResult:
             ("collision-free", str(s["collision_free"])),
             ("all reached by t_c", str(s["all_reached_by_tc"])),
             ("min clearance agents / obstacles",
-             f"{s['min_clearance_agents']:.3f} / {s['min_clearance_obstacles']:.3f} m"),
+             f"{fmt_length(s['min_clearance_agents'])} / {fmt_length(s['min_clearance_obstacles'])} m"),
             ("policy time per step", f"{np.median(ms):.3f} ms median, {ms.mean():.3f} ± {ms.std():.3f} "
                                      f"ms mean (first call {1e3 * self.act_seconds[0]:.1f} ms)"
              if ms.size else "–"),
         ]
+        reach = np.asarray(s["reach_time"], float)
+        t_c = np.asarray(s["t_c"], float)
+        if reach.size:
+            arrived = np.isfinite(reach)
+            rows.append(("latest reach time / its t_c",
+                         f"{reach[arrived].max():.2f} s / {t_c[arrived][np.argmax(reach[arrived])]:.2f} s"
+                         + ("" if arrived.all() else f" ({int((~arrived).sum())} never arrived)")
+                         if arrived.any() else f"none arrived (t_c {t_c.max():.2f} s)"))
         if self.certificate is not None:
-            c = self.certificate
-            rows.append(("tube certificate", "holds" if c["holds"] else f"FAILS: {c['failed']}"))
-            rows.append(("max |y-c|/r, min tube gap",
-                         f"{c['max_normalised_error']:.3f}, {c['min_tube_gap']:.3f} m"))
+            rows += certificate_rows(self.certificate)
         width = max(len(k) for k, _ in rows)
         return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
 
@@ -74,24 +88,27 @@ class EpisodeResult:
         return jsonable(out)
 
 
-def jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return jsonable(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        v = float(x)
-        return v if np.isfinite(v) else str(v)
-    if isinstance(x, (np.integer, np.bool_)):
-        return x.item()
-    return x
+FLOAT32_EPS = float(np.finfo(np.float32).eps)
+
+
+def observation_tolerance(*arrays) -> float:
+    """How far a quantity computed from float32 observations can be from the env's
+    float64 state: ``4 eps32 L``, with ``L`` (at least 1 m) the largest coordinate
+    in ``arrays``. A policy sees its own position and its neighbours' and the
+    obstacles' relative positions rounded to float32 (half an ulp each, at most
+    ``eps32 L`` together) and places its tube relative to them; twice that bound."""
+    scale = max([1.0] + [float(np.abs(a).max()) for a in arrays if np.size(a)])
+    return 4.0 * FLOAT32_EPS * scale
 
 
 def tube_certificate(times, positions, obstacle_pos, obstacle_radius, body_radius, target,
-                     target_radius, t_c, centres, radii, tol: float = 1e-9) -> dict:
+                     target_radius, t_c, centres, radii, tol: float = 1e-9,
+                     obs_tol: float | None = None) -> dict:
     """Check Theorem 1 (i)-(iv) and Theorem 2 at every recorded step.
+
+    ``tol`` is the exact checks' round-off allowance; ``obs_tol`` that of the checks
+    against the true state (default :func:`observation_tolerance` of the positions,
+    obstacles and tubes; 0 for exact).
 
     ``centres (T, n, d)`` and ``radii (T, n)`` are the tubes at ``times[:T]``
     and are compared with ``positions[:T]`` (the outputs at the same instants).
@@ -127,13 +144,16 @@ def tube_certificate(times, positions, obstacle_pos, obstacle_radius, body_radiu
             rows, idx, dist = pairs_within(c, o, 2 * r_big + o_big)
             if idx.size:
                 obs_gap = min(obs_gap, float((dist - obstacle_radius[idx] - radii[k, rows]).min()))
+    if obs_tol is None:
+        obs_tol = observation_tolerance(positions, obstacle_pos, centres)
+    loose = tol + obs_tol
     checks = {
         "reach_stay": bool(reach_margin.min() >= -tol),
-        "avoid_obstacles": bool(obs_gap > -tol),
+        "avoid_obstacles": bool(obs_gap > -loose),
         "tubes_disjoint": bool(tube_gap > -tol),
         "radius_positive": bool(radii.min() > 0),
-        "output_in_tube": bool(norm_err.max() <= 1.0 + tol),
-        "body_in_tube": bool(body_margin.min() >= -tol),
+        "output_in_tube": bool((err - radii).max() <= loose),
+        "body_in_tube": bool(body_margin.min() >= -loose),
     }
     return {
         "holds": all(checks.values()),
@@ -145,8 +165,37 @@ def tube_certificate(times, positions, obstacle_pos, obstacle_radius, body_radiu
         "min_radius": float(radii.min()),
         "max_normalised_error": float(norm_err.max()),
         "min_body_margin": float(body_margin.min()),
-        "steps_output_outside": int((norm_err > 1.0 + tol).any(axis=1).sum()),
+        "steps_output_outside": int((err - radii > loose).any(axis=1).sum()),
+        "observation_tolerance": float(obs_tol),
     }
+
+
+CERTIFICATE_MARGINS = {  # check: (margin key, what it measures, exact or against the true state)
+    "reach_stay": ("min_reach_margin", "tube inside its target from t_c on", False),
+    "avoid_obstacles": ("min_tube_obstacle_gap", "tube-obstacle gap", True),
+    "tubes_disjoint": ("min_tube_gap", "tube-tube gap", False),
+    "radius_positive": ("min_radius", "smallest radius", False),
+    "output_in_tube": ("max_normalised_error", "largest |y - c| / r", True),
+    "body_in_tube": ("min_body_margin", "body inside its tube, margin", True),
+}
+
+
+def certificate_rows(c: dict) -> list[tuple[str, str]]:
+    """Table rows of a certificate: whether it holds and, for a failed check, its
+    margin against the tolerance it was held to."""
+    tol = c.get("observation_tolerance", 0.0)
+    if c["holds"]:
+        verdict = f"holds (checks against the true state to {tol:.1g} m, the float32 observations)"
+    else:
+        parts = []
+        for name in c["failed"]:
+            key, what, loose = CERTIFICATE_MARGINS[name]
+            allowed = f" (allowed {tol:.1g} m for float32 observations)" if loose else ""
+            parts.append(f"{name}: {what} {c[key]:.3g}{allowed}")
+        verdict = "FAILS: " + "; ".join(parts)
+    return [("tube certificate", verdict),
+            ("max |y-c|/r, min tube gap",
+             f"{c['max_normalised_error']:.3f}, {fmt_length(c['min_tube_gap'])} m")]
 
 
 def run_episode(env, policy, seed: int | None = 0, max_steps: int | None = None,

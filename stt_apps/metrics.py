@@ -72,3 +72,18 @@ def episode_metrics(result, target, target_radius) -> dict:
         "min_clearance_obstacles": float(s["min_clearance_obstacles"]),
         **act_times(result),
     }
+
+
+def fmt_length(x, unit: str = "") -> str:
+    """A length (m) for a table: three decimals, but small non-zero values in two
+    significant digits (3.6e-05, not 0.000), round-off below 1e-9 m as 0.000 and
+    ``inf`` as itself."""
+    if x is None:
+        return "–"
+    x = float(x)
+    if not np.isfinite(x):
+        return f"{x}{unit}"
+    if abs(x) < 1e-9:
+        x = 0.0
+    text = f"{x:.3f}" if x == 0.0 or abs(x) >= 0.01 else f"{x:.2g}"
+    return text + unit

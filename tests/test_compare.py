@@ -2,11 +2,17 @@
 
 import json
 
+import numpy as np
 import pytest
 
-from stt_apps.compare import Plan, aggregate, run_plan, write_report
+from stt_apps import compare
+from stt_apps.compare import Plan, aggregate, from_json_record, run_plan, write_report
 
 TIMING = ("act_ms_mean", "act_ms_std")
+
+
+def _refuse(token):
+    raise AssertionError(f"non-strict JSON token {token}")
 
 
 def _tiny():
@@ -43,9 +49,11 @@ def test_report_files(tmp_path):
     records = run_plan(plan, progress=False)
     path = write_report(records, plan, tmp_path, wall_seconds=1.0)
     text = path.read_text()
-    assert "Strict TRAS success rate" in text and "| nominal | 2 | 3 | 0 % |" in text
-    data = json.loads((tmp_path / "comparison.json").read_text())
-    assert data["records"] == records
+    assert "Strict TRAS success rate" in text and "| nominal | 2 | 3 | 0 | 0 % |" in text
+    raw = (tmp_path / "comparison.json").read_text()
+    data = json.loads(raw, parse_constant=_refuse)         # strict JSON: no bare Infinity / NaN
+    assert [from_json_record(r) for r in data["records"]] == records
+    assert data["records"][0]["min_clearance_obstacles"] == "inf"     # no obstacles in range
     assert (tmp_path / "success_rates.png").stat().st_size > 0
     assert (tmp_path / "time_per_step.png").stat().st_size > 0
 
@@ -94,7 +102,7 @@ def test_quick_compare_cli_writes_both_variants(tmp_path, capsys):
     assert rows[("sbc_literal", "nominal")]["deadlock_rate"] == 1.0
     assert rows[("sbc", "nominal")]["success_rate"] == 1.0
     text = (out / "comparison.md").read_text()
-    assert "| sbc_literal | 2 | 5 |" in text and "| sbc | 2 | 5 |" in text
+    assert "| sbc_literal | 2 | 5 | 0 |" in text and "| sbc | 2 | 5 | 0 |" in text
 
 
 def test_custom_plan_from_the_command_line():
@@ -106,7 +114,8 @@ def test_custom_plan_from_the_command_line():
                               conditions=["nominal"], seeds=3, seed_base=5000)
     plan = plan_from_args(args)
     assert plan.seeds == (5000, 5001, 5002) and plan.ns == (5, 10) and plan.dims == (2,)
-    assert len(plan.jobs()) == 2 * 2 * 3
+    assert plan.obstacles == (0, 4, 8)          # the full study's default obstacle axis
+    assert len(plan.jobs()) == 2 * 2 * 3 * 3
     with pytest.raises(ValueError, match="condition"):
         plan_from_args(argparse.Namespace(**{**vars(args), "conditions": ["windy"]}))
     with pytest.raises(ValueError, match="literal"):
@@ -166,7 +175,7 @@ def test_sweep_killed_while_writing_a_record_resumes_with_the_same_rows(tmp_path
     assert proc.wait(timeout=600) == -signal.SIGKILL
     text = cache.read_text()
     assert text.count("\n") == 2 and not text.endswith("\n")  # two records and half of the third
-    with pytest.warns(RuntimeWarning, match="line 3: dropped a half-written last record"):
+    with pytest.warns(RuntimeWarning, match="line 3: a half-written last record"):
         resumed = run_plan(_sweep_plan(), progress=False, cache=cache)
     assert _strip(resumed) == uninterrupted
     lines = cache.read_text().splitlines()
@@ -220,3 +229,107 @@ def test_corrupt_line_elsewhere_raises_naming_file_and_line(tmp_path, bad):
     cache.write_text("\n".join([good[0], bad, good[1]]) + "\n")
     with pytest.raises(ValueError, match=rf"{cache.name}, line 2: (corrupt|not an episode)"):
         run_plan(plan, progress=False, cache=cache)
+
+
+# --- the cache is validated on read and keyed by code version; nothing is deleted --------
+def _two_seed_cache(tmp_path):
+    plan = Plan(methods=("nominal",), dims=(2,), ns=(3,), conditions=("nominal",), seeds=(1000, 1001))
+    cache = tmp_path / "episodes.jsonl"
+    first = run_plan(plan, progress=False, cache=cache)
+    return plan, cache, first, cache.read_text().splitlines()
+
+
+@pytest.mark.parametrize("spoil", [
+    lambda rec: {k: rec[k] for k in ("method", "dim", "n", "condition", "seed", "code_version")},  # no metrics
+    lambda rec: {**rec, "success": "yes"},                     # a wrong-typed metric
+    lambda rec: {**rec, "min_clearance_agents": None},         # a missing number
+    lambda rec: {**rec, "seed": [1001]},                       # an unhashable key
+    lambda rec: {**rec, "steps": True},                        # a bool is not a count
+])
+def test_invalid_record_is_named_set_aside_and_rerun(tmp_path, spoil):
+    plan, cache, first, lines = _two_seed_cache(tmp_path)
+    bad = json.dumps(spoil(json.loads(lines[1])))
+    original = lines[0] + "\n" + bad + "\n"
+    cache.write_text(original)
+    with pytest.warns(RuntimeWarning, match=r"line 2: .*moved to episodes\.jsonl\.aside-1"):
+        resumed = run_plan(plan, progress=False, cache=cache)
+    assert _strip(resumed) == _strip(first)
+    assert (tmp_path / "episodes.jsonl.aside-1").read_text() == original      # nothing lost
+    assert [json.loads(x)["seed"] for x in cache.read_text().splitlines()] == [1000, 1001]
+    assert run_plan(plan, progress=False, cache=cache) == resumed             # clean now
+
+
+def test_records_of_other_code_are_rerun_and_said(tmp_path):
+    plan, cache, first, lines = _two_seed_cache(tmp_path)
+    old = [json.loads(x) for x in lines]
+    old[0]["code_version"] = "000000000000"
+    del old[1]["code_version"]                                   # a record from before versions
+    cache.write_text("".join(json.dumps(r) + "\n" for r in old))
+    with pytest.warns(RuntimeWarning, match=r"2 record\(s\) from other code .*line 1 \(000000000000\)"):
+        resumed = run_plan(plan, progress=False, cache=cache)
+    assert _strip(resumed) == _strip(first)
+    assert all(r["code_version"] == compare.code_version() for r in resumed)
+    assert len((tmp_path / "episodes.jsonl.aside-1").read_text().splitlines()) == 2
+
+
+def test_one_json_array_without_newline_is_refused_not_truncated(tmp_path):
+    plan, cache, first, lines = _two_seed_cache(tmp_path)
+    array = ("[" + ", ".join(lines) + "]").encode()
+    cache.write_bytes(array)
+    with pytest.raises(ValueError, match=rf"{cache.name}, line 1: not an episode record"):
+        run_plan(plan, progress=False, cache=cache)
+    assert cache.read_bytes() == array
+
+
+def test_half_written_tail_is_kept_aside(tmp_path):
+    plan, cache, first, lines = _two_seed_cache(tmp_path)
+    half = lines[1][: len(lines[1]) // 2]
+    cache.write_text(lines[0] + "\n" + half)
+    with pytest.warns(RuntimeWarning, match="half-written"):
+        run_plan(plan, progress=False, cache=cache)
+    assert (tmp_path / "episodes.jsonl.partial").read_text() == half + "\n"
+
+
+def test_code_version_follows_the_sources(tmp_path, monkeypatch):
+    version = compare.code_version()
+    assert len(version) == 12 and version == compare.code_version()
+    compare.code_version.cache_clear()
+    monkeypatch.setattr(compare, "RECORD_FORMAT", compare.RECORD_FORMAT + 1)
+    try:
+        assert compare.code_version() != version
+    finally:
+        compare.code_version.cache_clear()
+
+
+def test_replot_redraws_from_json_without_running(tmp_path, monkeypatch):
+    plan = Plan(methods=("stt", "nominal", "sbc_literal"), dims=(2,), ns=(3,), conditions=("nominal",),
+                seeds=(1000,))
+    records = run_plan(plan, progress=False)
+    write_report(records, plan, tmp_path, wall_seconds=1.0)
+    monkeypatch.setattr(compare, "run_job", lambda job: pytest.fail("replot ran an episode"))
+    paths = compare.replot(tmp_path / "comparison.json", tmp_path / "again")
+    assert [p.name for p in paths] == ["success_rates.png", "time_per_step.png"]
+    assert all(p.stat().st_size > 1000 for p in paths)
+
+
+def test_obstacles_are_an_axis_of_every_cell(tmp_path):
+    plan = Plan(methods=("nominal",), dims=(2,), ns=(3,), conditions=("nominal",), seeds=(1000,),
+                obstacles=(0, 2))
+    records = run_plan(plan, progress=False)
+    assert [r["obstacles"] for r in records] == [0, 2]
+    assert records[0]["min_clearance_obstacles"] == float("inf")
+    assert records[1]["min_clearance_obstacles"] < float("inf")     # the orbiting balls are there
+    text = write_report(records, plan, tmp_path, wall_seconds=1.0).read_text()
+    assert "| nominal | 2 | 3 | 0 |" in text and "| nominal | 2 | 3 | 2 |" in text
+    assert "issue" not in text.lower()                              # no history in reports
+
+
+def test_method_colours_are_fixed_and_distinct():
+    from matplotlib.colors import to_rgb
+
+    from stt_apps.plotting import method_style
+
+    styles = {m: method_style(m) for m in compare.METHODS}
+    assert len({tuple(np.round(to_rgb(s["color"]), 3)) for s in styles.values()}) == len(compare.METHODS)
+    assert styles["stt"] == method_style("stt")
+    assert styles["sbc_literal"]["edgecolor"] == styles["sbc"]["color"] and styles["sbc_literal"]["hatch"]

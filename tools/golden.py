@@ -55,7 +55,7 @@ def record(scenario: str, dim: int, policy: str, seed: int, env_kw: dict) -> dic
     """The first STEPS steps of one run, as hashes (and per-step sums to locate a change)."""
     from policies import make_policy
     from stt_env import nav2d_v0, nav3d_v0
-    from stt_apps.evaluation import jsonable
+    from stt_apps.jsonio import jsonable
 
     make = nav2d_v0 if dim == 2 else nav3d_v0
     env = make.parallel_env(scenario=scenario, **env_kw)
