@@ -21,6 +21,7 @@ import tempfile
 from pathlib import Path
 
 from .compare import CONDITIONS, DEFAULT_OUT, METHODS
+from .firstrun import compile_notice
 from .jsonio import dumps
 
 RUN_OUT = Path("out") / "run"
@@ -103,6 +104,9 @@ def _run(args) -> int:
     check_writable(out)
     env = mod.parallel_env(**kw)
     name, policy_kw = policy_spec(args.policy)  # "sbc_literal": sbc without deadlock resolution
+    notice = compile_notice((name,))
+    if notice:
+        print(f"stt-env: {notice}", file=sys.stderr, flush=True)
     policy = make_policy(name, env, **policy_kw)
     result = run_episode(env, policy, seed=args.seed, max_steps=args.max_steps, policy_name=args.policy)
     snapshot_figure(result, out / "snapshot.png")

@@ -48,6 +48,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .firstrun import compile_notice
 from .jsonio import dumps, restore_floats
 
 DISTURBANCE = 0.3  # w_max used in the disturbed conditions, for every method
@@ -790,6 +791,9 @@ def compare_main(args, plan: Plan | None = None) -> int:
     if skipped:
         print("not run here: " + ", ".join(f"{m} in {d}D" for m, d in skipped)
               + " (ppo needs its inference dependencies and a shipped checkpoint of the world)")
+    notice = compile_notice(tuple(policy_spec(m)[0] for m in plan.methods))
+    if notice:
+        print(f"stt-env: {notice}", flush=True)
     t0 = time.perf_counter()
     records = run_plan(plan, args.executor, args.workers, args.address,
                        progress=not args.no_progress, cache=out / "episodes.jsonl")

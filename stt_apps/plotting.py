@@ -301,45 +301,57 @@ def snapshot_figure(result, path: str | Path | None = None, instants: list[int] 
     return fig
 
 
-def _ffmpeg_available() -> bool:
-    """ffmpeg on the PATH, or the binary shipped by the optional imageio-ffmpeg wheel."""
-    import matplotlib
-    from matplotlib import animation
+def _ffmpeg_exe() -> str | None:
+    """ffmpeg on the PATH (or matplotlib's ``animation.ffmpeg_path``), else the
+    binary shipped by the optional imageio-ffmpeg wheel (the ``video`` extra)."""
+    import shutil
 
-    if animation.FFMpegWriter.isAvailable():
-        return True
+    import matplotlib
+
+    exe = shutil.which(matplotlib.rcParams["animation.ffmpeg_path"])
+    if exe:
+        return exe
     try:
         import imageio_ffmpeg
     except ImportError:
-        return False
-    matplotlib.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
-    return animation.FFMpegWriter.isAvailable()
+        return None
+    return imageio_ffmpeg.get_ffmpeg_exe()
 
 
 class _Frames2D:
-    """The artists of one 2D episode frame, made once and moved for every frame
-    (what :func:`stt_env.render.draw_scene_2d` draws, plus the trajectories):
-    redrawing the axes from scratch cost about 0.3 s a frame."""
+    """The moving artists of a 2D episode (what :func:`stt_env.render.draw_scene_2d`
+    draws, plus the trajectories), drawn over a background rendered once: each
+    frame restores the background and draws only these (blitting). Redrawing the
+    whole axes for every frame cost about 0.1-0.3 s a frame."""
 
-    def __init__(self, ax, result, limits):
-        self.result = result
+    def __init__(self, fig, ax, result, limits):
+        self.result, self.fig, self.ax = result, fig, ax
         snap = _scene_at(result, 0)
         draw_scene_2d(ax, {**snap, "obstacle_pos": np.zeros((0, 2)), "overlays": {},
                            "pos": np.zeros((0, 2))}, limits)  # static: targets, walls, limits
+        _label_axes(ax, 2)
         colors = social_color(snap["social"])
-        self.obstacles = [ax.add_patch(Circle(o, r, fc="0.45", ec="0.2"))
-                          for o, r in zip(snap["obstacle_pos"], snap["obstacle_radius"])]
+        moving = [Circle(o, r, fc="0.45", ec="0.2")
+                  for o, r in zip(snap["obstacle_pos"], snap["obstacle_radius"])]
+        self.obstacles = moving[:]
         self.tubes = []
         if result.tube_centres is not None:
-            self.tubes = [ax.add_patch(Circle(c, r, fc=col, ec=col, alpha=0.18, lw=1.0))
+            self.tubes = [Circle(c, r, fc=col, ec=col, alpha=0.18, lw=1.0)
                           for c, r, col in zip(result.tube_centres[0], result.tube_radii[0], colors)]
-        self.trails = [ax.plot([], [], color=col, lw=1.0)[0] for col in colors]
-        self.bodies = [ax.add_patch(Circle(p, r, fc=col, ec="k", lw=0.6))
+        self.bodies = [Circle(p, r, fc=col, ec="k", lw=0.6)
                        for p, r, col in zip(snap["pos"], snap["body_radius"], colors)]
-        self.title = ax.set_title("", fontsize=10)
-        _label_axes(ax, 2)
+        for patch in self.obstacles + self.tubes + self.bodies:
+            ax.add_patch(patch)
+        self.trails = [ax.plot([], [], color=col, lw=1.0)[0] for col in colors]
+        self.title = ax.set_title("t = 0.0 s", fontsize=10)
+        # draw order as draw_scene_2d: obstacles, tubes, trajectories, bodies, then the time
+        self.artists = self.obstacles + self.tubes + self.trails + self.bodies + [self.title]
+        for a in self.artists:
+            a.set_animated(True)
+        fig.canvas.draw()
+        self.background = fig.canvas.copy_from_bbox(fig.bbox)
 
-    def update(self, step: int) -> None:
+    def frame(self, step: int) -> np.ndarray:
         res = self.result
         for patch, o in zip(self.obstacles, res.obstacle_positions[step]):
             patch.set_center(o)
@@ -348,10 +360,62 @@ class _Frames2D:
             for patch, c, r in zip(self.tubes, res.tube_centres[k], res.tube_radii[k]):
                 patch.set_center(c)
                 patch.set_radius(r)
-        for line, body, k in zip(self.trails, self.bodies, range(len(self.bodies))):
+        for k, (line, body) in enumerate(zip(self.trails, self.bodies)):
             line.set_data(res.positions[: step + 1, k, 0], res.positions[: step + 1, k, 1])
             body.set_center(res.positions[step, k])
         self.title.set_text(f"t = {res.times[step]:.1f} s")
+        canvas = self.fig.canvas
+        canvas.restore_region(self.background)
+        for a in self.artists:
+            self.ax.draw_artist(a)
+        return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+
+
+def _episode_frames(result, steps, size_px: int = 400):
+    """RGB frames ``(size_px, size_px, 3)`` of the episode at ``steps``."""
+    dim = result.positions.shape[-1]
+    fig = Figure(figsize=(size_px / 80, size_px / 80), dpi=80)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(111, projection="3d" if dim == 3 else None)
+    lim = _limits(result)
+    if dim == 2:
+        fig.subplots_adjust(left=0.16, right=0.96, bottom=0.12, top=0.92)
+        scene = _Frames2D(fig, ax, result, lim)
+        for step in steps:
+            yield scene.frame(step)
+        return
+    for step in steps:  # 3D: the projection changes the whole axes; redraw it
+        ax.clear()
+        _draw(ax, result, step, lim)
+        fig.canvas.draw()
+        yield np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+
+
+def _write_mp4(frames, path: Path, fps: int, exe: str) -> None:
+    import subprocess
+
+    proc = None
+    try:
+        for frame in frames:
+            if proc is None:
+                h, w = frame.shape[:2]
+                proc = subprocess.Popen(
+                    [exe, "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24",
+                     "-s", f"{w}x{h}", "-r", str(fps), "-i", "-", "-an", "-vcodec", "h264",
+                     "-pix_fmt", "yuv420p", str(path)], stdin=subprocess.PIPE, stderr=subprocess.PIPE)
+            proc.stdin.write(frame.tobytes())
+    finally:
+        if proc is not None:
+            _, err = proc.communicate()
+            if proc.returncode:
+                raise RuntimeError(f"ffmpeg could not write {path}: {err.decode(errors='replace')[-300:]}")
+
+
+def _write_gif(frames, path: Path, fps: int) -> None:
+    from PIL import Image
+
+    images = [Image.fromarray(f).quantize(colors=128) for f in frames]
+    images[0].save(path, save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0)
 
 
 def write_video(result, path: str | Path, fps: int = 20, every: int | None = None,
@@ -361,29 +425,16 @@ def write_video(result, path: str | Path, fps: int = 20, every: int | None = Non
     About ``fps`` frames per simulated second (real time), at most ``max_frames``
     (longer episodes play faster). Falls back to GIF when MP4 is asked for and
     ffmpeg is missing; returns the path actually written."""
-    from matplotlib import animation
-
     path = Path(path)
     dt = result.dt
     if every is None:  # about `fps` frames per simulated second, at most max_frames
         every = max(1, int(round(1.0 / (fps * dt))), int(np.ceil(result.positions.shape[0] / max_frames)))
-    frames = list(range(0, result.positions.shape[0], every))
-    if path.suffix == ".mp4" and not _ffmpeg_available():
+    steps = list(range(0, result.positions.shape[0], every))
+    exe = _ffmpeg_exe() if path.suffix == ".mp4" else None
+    if path.suffix == ".mp4" and exe is None:
         path = path.with_suffix(".gif")
-    writer = animation.FFMpegWriter(fps=fps) if path.suffix == ".mp4" else animation.PillowWriter(fps=fps)
-    dim = result.positions.shape[-1]
-    fig = Figure(figsize=(5, 5), dpi=80)
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot(111, projection="3d" if dim == 3 else None)
-    lim = _limits(result)
-    scene = _Frames2D(ax, result, lim) if dim == 2 else None
-    fig.tight_layout()
-    with writer.saving(fig, str(path), dpi=80):
-        for step in frames:
-            if scene is not None:
-                scene.update(step)
-            else:
-                ax.clear()
-                _draw(ax, result, step, lim)
-            writer.grab_frame()
+    if path.suffix == ".mp4":
+        _write_mp4(_episode_frames(result, steps), path, fps, exe)
+    else:
+        _write_gif(_episode_frames(result, steps), path, fps)
     return path

@@ -115,3 +115,66 @@ def test_cli_run_writes_outputs(tmp_path, capsys):
 def test_cli_reports_bad_input(capsys):
     assert main(["run", "--scenario", "nope", "--policy", "nominal", "--no-video"]) == 2
     assert "unknown scenario" in capsys.readouterr().err
+
+
+# --- the certificate against the true state: a stated float32 tolerance ----------
+def _tube_by_obstacle(gap):
+    """One static tube of radius 1 whose surface is ``gap`` from a ball of radius 0.5."""
+    case = _two_tubes(5.0)
+    case["obstacle_pos"] = np.zeros((4, 1, 2)) + np.array([1.0 + 0.5 + gap, 0.0])
+    case["obstacle_radius"] = np.array([0.5])
+    return case
+
+
+def test_observation_tolerance_is_the_float32_rounding_of_the_scene():
+    eps = float(np.finfo(np.float32).eps)
+    from stt_apps.evaluation import observation_tolerance
+
+    assert observation_tolerance(np.array([[40.0, -3.0]])) == pytest.approx(4 * eps * 40.0)
+    assert observation_tolerance(np.zeros((3, 2))) == pytest.approx(4 * eps)   # at least 1 m
+
+
+@pytest.mark.parametrize("check,spoil", [
+    ("avoid_obstacles", lambda c, d: c.update(obstacle_pos=_tube_by_obstacle(-d)["obstacle_pos"],
+                                               obstacle_radius=np.array([0.5]))),
+    ("body_in_tube", lambda c, d: c.update(positions=c["positions"] + np.array([0.8 + d, 0.0]))),
+    ("output_in_tube", lambda c, d: c.update(positions=c["positions"] + np.array([1.0 + d, 0.0]),
+                                              body_radius=np.zeros(2))),
+])
+def test_checks_against_the_true_state_allow_the_tolerance_and_no_more(check, spoil):
+    tol = 1e-5
+    inside = _two_tubes(5.0)
+    spoil(inside, 0.5 * tol)
+    assert tube_certificate(**inside, obs_tol=tol)[check]          # float32 rounding: no alarm
+    outside = _two_tubes(5.0)
+    spoil(outside, 2.0 * tol)
+    result = tube_certificate(**outside, obs_tol=tol)
+    assert not result[check] and check in result["failed"]
+    assert not tube_certificate(**inside, obs_tol=0.0)[check]      # exact: the overlap counts
+
+
+def test_exact_checks_get_no_observation_tolerance():
+    case = _two_tubes(-1e-6)          # tubes overlap by 1 um, far below the float32 allowance
+    assert not tube_certificate(**case, obs_tol=1e-3)["tubes_disjoint"]
+
+
+def test_a_failed_certificate_says_which_margin_and_its_allowance():
+    from stt_apps.evaluation import certificate_rows
+
+    result = tube_certificate(**_tube_by_obstacle(-1e-3), obs_tol=1e-5)
+    assert result["failed"] == ["avoid_obstacles"]
+    verdict = dict(certificate_rows(result))["tube certificate"]
+    assert "avoid_obstacles: tube-obstacle gap -0.001" in verdict and "allowed 1e-05 m" in verdict
+
+
+def test_table_rounds_small_numbers():
+    from stt_apps.metrics import fmt_length
+
+    assert fmt_length(3.6e-5) == "3.6e-05" and fmt_length(0.6842) == "0.684"
+    assert fmt_length(-5.55e-17) == "0.000" and fmt_length(float("inf")) == "inf"
+    env = nav2d_v0.parallel_env(scenario="swap_circle", max_cycles=400)
+    text = run_episode(env, make_policy("nominal", env), seed=0).table()
+    assert "latest reach time / its t_c" in text
+    for token in text.replace("/", " ").replace(",", " ").split():
+        if token.replace(".", "").replace("-", "").isdigit() and "." in token:
+            assert len(token.split(".")[1]) <= 3, token

@@ -59,6 +59,12 @@ def feasibility(task: Mapping[str, Any] | Sequence[Mapping[str, Any]],
     ``r_max``: the tube's largest radius (default: the target radius), used by the
     order-2 obstacle-speed condition."""
     single = isinstance(task, Mapping)
+    if not single and not (isinstance(task, Sequence) and all(isinstance(t, Mapping) for t in task)):
+        raise TypeError(
+            f"feasibility takes task specs (dicts), not {type(task).__name__}: a spec also carries "
+            "the env's dt and the known bounds of its dynamics (g_min, f_max, w_max), which a "
+            f"{type(task).__name__} does not; for an env pass "
+            "[env.unwrapped.task_spec(a) for a in env.possible_agents]")
     tasks = [task] if single else list(task)
     if not tasks:
         raise ValueError("feasibility needs at least one task")

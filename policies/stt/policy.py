@@ -109,13 +109,18 @@ def check_assumptions(tasks: Sequence[Mapping[str, Any]], cfg: STTConfig,
         raise ValueError("eq. SIF: social awareness index must lie in (0, 1)")
     if np.any(cfg.h1 <= 0.0):
         raise ValueError("eq. goal: h1 must be positive")
-    if np.any(cfg.h1 * t_c <= 1.0):
+    speed_cap, _ = cfg.tube_limits(tasks)
+    sharp = (cfg.h1 * t_c <= 1.0) & ~np.isfinite(speed_cap)
+    if np.any(sharp):
         # The exact goal flow still lands on eta at t_c for any h1 > 0, but the
         # centre speed ~ (t_c - t)^(h1 t_c - 1) is unbounded (Lemma lemma_c needs
         # h1 > 1/t_c).  The paper's own 2D preset has h1 t_c = 0.9 for agents 2, 3.
-        k = int(np.argmax(cfg.h1 * t_c <= 1.0))
+        # With a finite tube speed cap (the default, docs/decisions.md #9) the tube
+        # cannot speed up: the cap holds it and the goal flow lands it by t_c.
+        k = int(np.argmax(sharp))
         warnings.warn(f"eq. goal: h1 > 1/t_c violated (h1 = {cfg.h1[k]:.4g}, t_c = "
-                      f"{t_c[k]:.4g}, agent {k}); the tube speeds up sharply just before t_c")
+                      f"{t_c[k]:.4g}, agent {k}) with no tube speed cap; the tube speeds up "
+                      "sharply just before t_c")
     if initial_outputs is not None and initial_radii is not None:
         offset = np.linalg.norm(np.asarray(initial_outputs, float) - starts, axis=1)
         outside = offset > initial_radii
