@@ -184,6 +184,7 @@ def _label_axes(ax, dim: int) -> None:
     ax.set_ylabel("y (m)", fontsize=8)
     if dim == 3:
         ax.set_zlabel("z (m)", fontsize=8)
+        ax.set_box_aspect(None, zoom=0.85)  # room for the z label inside the panel
     ax.tick_params(labelsize=7)
 
 
