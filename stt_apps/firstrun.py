@@ -9,7 +9,8 @@ from pathlib import Path
 from stt_env.jitcache import cache_dirs
 
 _ROOT = Path(__file__).resolve().parents[1]
-ENV_KERNELS = ("stt_env/sensing.py", "stt_env/spatial.py", "stt_env/worlds.py")
+# the kernels every episode compiles (the 3D world adds worlds.py, the 2D world does not)
+ENV_KERNELS = ("stt_env/sensing.py", "stt_env/spatial.py")
 STT_KERNELS = tuple(f"policies/stt/kernels/{m}.py" for m in ("advance", "arrays", "control", "grid",
                                                               "scalar", "step"))
 NOTICE = "compiling kernels once, about a minute (later runs load them from the cache) ..."
