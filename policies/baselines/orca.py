@@ -118,9 +118,11 @@ def orca_lines(rel_pos, rel_vel, R, tau, alpha, v_i, dt):
     # cut-off circle
     dcx, dcy = uy_w, -ux_w
     ucx, ucy = (R * inv_tau - w_len) * ux_w, (R * inv_tau - w_len) * uy_w
-    # legs
+    # legs (they exist only outside the combined radius; inside, the values are unused
+    # and a unit denominator keeps them finite)
+    outside = dist_sq > R2
     leg = np.sqrt(np.maximum(dist_sq - R2, 0.0))
-    ds = np.maximum(dist_sq, 1e-300)
+    ds = np.where(outside, dist_sq, 1.0)
     left = _det(px, py, wx, wy) > 0.0
     dlx = np.where(left, (px * leg - py * R) / ds, -(px * leg + py * R) / ds)
     dly = np.where(left, (px * R + py * leg) / ds, -(-px * R + py * leg) / ds)
@@ -156,11 +158,16 @@ def orca_planes(rel_pos, rel_vel, R, tau, alpha, v_i, dt):
     w_len = np.sqrt(np.maximum(w_len_sq, 1e-300))
     n_c = w / w_len[..., None]
     u_c = ((R * inv_tau - w_len))[..., None] * n_c
-    # cone: project on the cone's side
-    a = np.maximum(dist_sq, 1e-300)
+    # cone: project on the cone's side. It exists only outside the combined radius
+    # (inside, the overlap branch below is used); there the gap dist_sq - R^2 is
+    # floored relative to dist_sq so that a tangent pair cannot overflow c, and
+    # inside a unit gap keeps the unused values finite.
+    outside = dist_sq > R2
+    a = np.where(outside, dist_sq, 1.0)
     b = np.einsum("...i,...i->...", P, V)
     cr = np.cross(P, V)
-    c = np.einsum("...i,...i->...", V, V) - np.einsum("...i,...i->...", cr, cr) / np.maximum(dist_sq - R2, 1e-300)
+    gap = np.where(outside, np.maximum(dist_sq - R2, 1e-12 * dist_sq), 1.0)
+    c = np.einsum("...i,...i->...", V, V) - np.einsum("...i,...i->...", cr, cr) / gap
     t = (b + np.sqrt(np.maximum(b * b - a * c, 0.0))) / a
     w3 = V - t[..., None] * P
     w3_len = np.sqrt(np.maximum(np.einsum("...i,...i->...", w3, w3), 1e-300))
