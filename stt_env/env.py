@@ -9,6 +9,7 @@ physics.
 from __future__ import annotations
 
 import math
+import warnings
 
 import gymnasium
 import numpy as np
@@ -180,6 +181,22 @@ class NavEnv(ParallelEnv):
         return self.action_spaces[agent]
 
     def reset(self, seed: int | None = None, options: dict | None = None):
+        """Start an episode: ``seed`` (an integer >= 0, numpy integers too; ``None``
+        keeps the env's stream) redraws the task, dynamics and disturbance.
+        ``options`` takes no keys: ``None`` or a dict, whose keys are named in a
+        ``UserWarning`` (not an error: PettingZoo's own API tests reset with
+        ``options={"options": 1}``; docs/decisions.md). A bad seed or a non-dict
+        ``options`` raises and leaves the env as it was."""
+        if seed is not None:
+            seed = check.integer("seed", seed, 0)
+        if options is not None:
+            if not isinstance(options, dict):
+                raise check.KeywordTypeError(f"options must be a dict or None, got {options!r} "
+                                             f"({type(options).__name__})")
+            if options:
+                warnings.warn(f"reset(options=...) ignores the unknown keys {sorted(map(str, options))}: "
+                              f"it accepts none (episode settings are env keywords)", UserWarning,
+                              stacklevel=2)
         if seed is not None or self._np_random is None:
             self._np_random, self._np_random_seed = seeding.np_random(seed)
         rng = self._np_random
@@ -270,11 +287,14 @@ class NavEnv(ParallelEnv):
                     raise ValueError(f"action for {a!r}, which is not alive ({why}); "
                                      f"env state left unchanged")
         try:
-            live = np.asarray([actions[a] for a in self.agents], dtype=np.float64)
+            live = np.asarray([actions[a] for a in self.agents])
         except KeyError as err:
             raise ValueError(f"no action for live agent {err.args[0]}") from None
-        except ValueError as err:  # ragged shapes
-            raise ValueError(f"actions must all have shape ({self.dim},): {err}") from None
+        except ValueError as err:  # ragged shapes (or an odd object among the actions)
+            raise self._not_numeric(actions, f"actions must all have shape ({self.dim},): {err}") from None
+        if live.dtype.kind not in "fiub":  # a string "0.5", a complex or an object is refused
+            raise self._not_numeric(actions)
+        live = live.astype(np.float64, copy=False)
         if live.shape != (len(self.agents), self.dim):
             raise ValueError(f"actions must have shape ({self.dim},) per agent, got {live.shape[1:]}")
         if not np.isfinite(live).all():
@@ -287,6 +307,20 @@ class NavEnv(ParallelEnv):
             u[[self._index[a] for a in self.agents]] = live
         clipped = ((u < self._action_low) | (u > self._action_high)).any(axis=1)
         return np.clip(u, self._action_low, self._action_high), clipped
+
+    def _not_numeric(self, actions: dict, otherwise: str | None = None) -> Exception:
+        """The refusal of the first live agent's action that is not real numbers (a
+        ``TypeError`` that is also a ``ValueError``), else ``ValueError(otherwise)``."""
+        for a in self.agents:
+            try:
+                dtype = np.asarray(actions[a]).dtype
+            except (ValueError, TypeError):  # a ragged value: a shape problem
+                continue
+            if dtype.kind not in "fiub":
+                return check.KeywordTypeError(
+                    f"action of {a} must be real numbers (float or int) of shape ({self.dim},), "
+                    f"got {actions[a]!r} ({dtype}); env state left unchanged")
+        return ValueError(otherwise or "actions must be real numbers; env state left unchanged")
 
     def step(self, actions: dict):
         if not self.agents:
@@ -402,6 +436,8 @@ class NavEnv(ParallelEnv):
         return sum(terms.values()), terms
 
     def state(self) -> np.ndarray:
+        if not hasattr(self, "pos"):
+            raise RuntimeError("call reset() before state()")
         task = self.task
         agents = np.concatenate([self.pos, self.x2, task.target, task.t_c[:, None], task.social[:, None]], axis=1)
         obstacles = np.concatenate([self.obstacle_pos, self.obstacle_vel, task.obstacles.radius[:, None]], axis=1)
