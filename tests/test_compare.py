@@ -118,7 +118,6 @@ import signal  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import textwrap  # noqa: E402
-import time as _time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -134,14 +133,15 @@ def uninterrupted():
     return _strip(run_plan(_sweep_plan(), progress=False))
 
 
-def _sweep_in_subprocess(cache, kill_mid_record_at=None, pause=0.0):
+def _sweep_in_subprocess(cache, kill_mid_record_at=None, hold_after=None):
     """Start the sweep of _sweep_plan() in a fresh interpreter writing ``cache``;
-    it SIGKILLs itself halfway through writing record ``kill_mid_record_at``, and
-    sleeps ``pause`` s after each episode (so a kill from outside lands mid-sweep)."""
+    it SIGKILLs itself halfway through writing record ``kill_mid_record_at``; after
+    writing record ``hold_after`` it says so on its stdout and blocks reading its
+    stdin (so a kill from outside lands mid-sweep, with no clock involved)."""
     script = textwrap.dedent(f"""
-        import json, os, signal, time
+        import json, os, signal, sys
         from stt_apps import compare
-        real_append, real_job, written = compare._append, compare.run_job, [0]
+        real_append, written = compare._append, [0]
         def append(sink, rec):
             written[0] += 1
             if written[0] == {kill_mid_record_at!r}:
@@ -149,21 +149,24 @@ def _sweep_in_subprocess(cache, kill_mid_record_at=None, pause=0.0):
                 sink.write(line[: len(line) // 2]); sink.flush()
                 os.kill(os.getpid(), signal.SIGKILL)
             real_append(sink, rec)
-        def job(j):
-            rec = real_job(j); time.sleep({pause!r}); return rec
-        compare._append, compare.run_job = append, job
+            if written[0] == {hold_after!r}:
+                print("written", written[0], flush=True)
+                sys.stdin.read()   # until the parent kills this process
+        compare._append = append
         plan = compare.Plan(methods=("nominal",), dims=(2,), ns=(3,), conditions=("nominal",),
                             seeds={SEEDS!r})
         compare.run_plan(plan, progress=False, cache={str(cache)!r})
     """)
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return subprocess.Popen([sys.executable, "-c", script], env=env, cwd=ROOT)
+    return subprocess.Popen([sys.executable, "-c", script], env=env, cwd=ROOT,
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
 
 
 def test_sweep_killed_while_writing_a_record_resumes_with_the_same_rows(tmp_path, uninterrupted):
     cache = tmp_path / "episodes.jsonl"
     proc = _sweep_in_subprocess(cache, kill_mid_record_at=3)
-    assert proc.wait(timeout=600) == -signal.SIGKILL
+    proc.communicate(timeout=600)   # bounds only a hung subprocess
+    assert proc.returncode == -signal.SIGKILL
     text = cache.read_text()
     assert text.count("\n") == 2 and not text.endswith("\n")  # two records and half of the third
     with pytest.warns(RuntimeWarning, match="line 3: dropped a half-written last record"):
@@ -176,15 +179,14 @@ def test_sweep_killed_while_writing_a_record_resumes_with_the_same_rows(tmp_path
 
 def test_sweep_killed_from_outside_resumes_with_the_same_rows(tmp_path, uninterrupted):
     cache = tmp_path / "episodes.jsonl"
-    proc = _sweep_in_subprocess(cache, pause=0.5)
-    deadline = _time.monotonic() + 600
-    while _time.monotonic() < deadline and proc.poll() is None:
-        if cache.exists() and cache.read_text().count("\n") >= 2:
-            break
-        _time.sleep(0.02)
+    proc = _sweep_in_subprocess(cache, hold_after=2)
+    said = proc.stdout.readline()   # blocks until two records are on disk (or the child died)
+    assert said == "written 2\n", f"the sweep did not reach its second record: {said!r}"
     proc.send_signal(signal.SIGKILL)
-    assert proc.wait(timeout=60) == -signal.SIGKILL, "the sweep ended before the kill"
-    assert 2 <= cache.read_text().count("\n") < len(SEEDS)
+    assert proc.wait(timeout=60) == -signal.SIGKILL
+    proc.stdin.close()
+    proc.stdout.close()
+    assert cache.read_text().count("\n") == 2
     resumed = run_plan(_sweep_plan(), progress=False, cache=cache)
     assert _strip(resumed) == uninterrupted
 

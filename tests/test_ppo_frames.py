@@ -46,6 +46,14 @@ def _rotate_world(layout, obs, Q):
     return out
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _compiled():
+    """Load or compile the env's kernels (sensing, grid, worlds) before any example
+    runs under hypothesis' deadline (a cold numba cache compiles them for a minute)."""
+    for module in (nav2d_v0, nav3d_v0):
+        _batch(module, 0, steps=1)
+
+
 @given(angle=st.floats(-np.pi, np.pi), seed=st.integers(0, 50), three_d=st.booleans())
 def test_rotating_the_world_does_not_change_the_local_observation(angle, seed, three_d):
     layout, obs = _batch(nav3d_v0 if three_d else nav2d_v0, seed)

@@ -19,6 +19,16 @@ def _brute(queries, points, radius):
     return rows
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _compiled():
+    """Load or compile the grid kernels before any example runs under hypothesis'
+    deadline (a cold numba cache compiles them in tens of seconds)."""
+    for dim in (2, 3):
+        neighbours_within(np.zeros((2, dim)), np.ones((3, dim)), 1.0, 1.0)
+    sense(ObsLayout(2, 1, 1), 0.0, np.zeros((2, 2)), np.zeros((2, 2)), np.ones((2, 2)), np.ones(2),
+          np.full(2, 0.5), np.full(2, 0.1), np.zeros((1, 2)), np.zeros((1, 2)), np.ones(1), 1.0)
+
+
 @given(st.integers(0, 60), st.integers(0, 60), st.sampled_from([2, 3]), st.floats(0.1, 5.0),
        st.floats(1.0, 500.0), st.integers(0, 2**31 - 1))
 def test_grid_matches_brute_force(nq, np_, dim, radius, spread, seed):
