@@ -15,6 +15,7 @@ agent, so no policy turns a bad observation into a NaN action.
 
 from __future__ import annotations
 
+import zlib
 from collections.abc import Iterable, Mapping
 from typing import Protocol, runtime_checkable
 
@@ -32,6 +33,9 @@ def check_observations(obs: Mapping, size: int, agents: Iterable[str] | None = N
     the per-agent search runs only to name the culprit."""
     if not isinstance(obs, Mapping):
         raise TypeError(f"observations must be a dict {{agent: observation}}, got {type(obs).__name__}")
+    if not obs:
+        raise ValueError("no observations: act(obs) needs {agent: observation} for at least one "
+                         "live agent (an episode whose agents have all ended needs no action)")
     if agents is not None:
         known = agents if isinstance(agents, (set, frozenset)) else frozenset(agents)
         if not known.issuperset(obs):
@@ -70,6 +74,54 @@ class Policy(Protocol):
     def act(self, obs: dict) -> dict: ...
 
 
+def check_tasks_match(obs: Mapping, tasks: Mapping[str, Mapping], layout) -> None:
+    """Check at ``reset`` that the observations come from the env whose task specs
+    ``tasks`` ``{agent: spec}`` the policy read: every observed agent has a spec, and
+    its observed target (``pos + target_offset``), social index and time
+    (``t = t_c - time_to_go >= 0``, the same for every agent) agree with the spec.
+    Otherwise ``ValueError`` naming the agent and the mismatch: a policy built on one
+    env and reset with another env's observations would act on the wrong tasks."""
+    hint = ("a policy reads each agent's task from the env it was built with: build one "
+            "for this env (make_policy(name, env))")
+    unknown = [a for a in obs if a not in tasks]
+    if unknown:
+        raise ValueError(f"observation for {unknown[0]!r}, which the policy's env does not have "
+                         f"(it has {len(tasks)} agents: {', '.join(list(tasks)[:3])}"
+                         f"{' ...' if len(tasks) > 3 else ''}); {hint}")
+    agents = list(obs)
+    views = layout.unpack(check_observations(obs, layout.size).astype(np.float64))
+    target = np.array([np.asarray(tasks[a]["target"], np.float64) for a in agents])
+    seen = views["pos"] + views["target_offset"]
+    tol = 1e-5 + 4 * np.finfo(np.float32).eps * (np.abs(views["pos"]) + np.abs(views["target_offset"]))
+    off = np.abs(seen - target) > tol
+    if off.any():
+        k = int(np.nonzero(off.any(axis=1))[0][0])
+        raise ValueError(f"the observation of {agents[k]} shows its target at {seen[k].tolist()}, its "
+                         f"task spec at {target[k].tolist()}: the observations come from another env "
+                         f"or episode than the specs; {hint}")
+    social = np.array([float(tasks[a]["social"]) for a in agents])
+    k = np.nonzero(np.abs(views["social"][:, 0] - social) > 1e-6)[0]
+    if k.size:
+        raise ValueError(f"the observation of {agents[k[0]]} shows social index "
+                         f"{views['social'][k[0], 0]:.6g}, its task spec {social[k[0]]:.6g}; {hint}")
+    t = np.array([float(tasks[a]["t_c"]) for a in agents]) - views["time_to_go"][:, 0]
+    tol = 1e-4 * (1.0 + np.abs(t))
+    if t.min() < -tol.max() or t.max() - t.min() > tol.max():
+        k = int(np.argmin(t)) if t.min() < -tol.max() else int(np.argmax(np.abs(t - t[0])))
+        raise ValueError(f"the observation of {agents[k]} gives time t = t_c - time_to_go = "
+                         f"{t[k]:.6g} s with the t_c of its task spec ({float(tasks[agents[k]]['t_c']):.6g}"
+                         f" s), {agents[0]}'s {t[0]:.6g} s: not one clock at or after 0; {hint}")
+
+
+def task_rng(tasks: dict, salt: int = 0) -> np.random.Generator:
+    """A random stream of one episode, seeded from its task (start and target
+    positions, as float64 bytes), not from any global state: the same env seed
+    gives the same stream in every process, another task another stream."""
+    key = b"".join(np.asarray(tasks[a]["start"], np.float64).tobytes()
+                   + np.asarray(tasks[a]["target"], np.float64).tobytes() for a in sorted(tasks))
+    return np.random.default_rng([int(salt), zlib.crc32(key)])
+
+
 def task_source(env):
     """``env.unwrapped``, checked to publish ``task_spec(agent)`` (the per-agent
     task of the episode, :meth:`stt_env.env.NavEnv.task_spec`)."""
@@ -92,17 +144,28 @@ class TaskPolicy:
         self.layout = base.obs_layout
         self.agents = list(base.possible_agents)
         self._agent_set = frozenset(self.agents)
+        self._rank = {a: k for k, a in enumerate(self.agents)}
         self.tasks: dict[str, dict] = {}
+        self.episode = None
 
     def reset(self, obs: dict, infos: dict) -> None:
-        self.set_tasks({a: self.task_source.task_spec(a) for a in self.agents})
+        tasks = {a: self.task_source.task_spec(a) for a in self.agents}
+        check_tasks_match(obs, tasks, self.layout)
+        self.set_tasks(tasks)
 
     def set_tasks(self, tasks: dict[str, dict]) -> None:
-        """Take the episode's task specs ``{agent: spec}``."""
+        """Take the episode's task specs ``{agent: spec}``. Everything a subclass
+        derives from them is keyed by ``episode`` (a fresh token per call), so no
+        cache outlives the tasks it was made from."""
         self.tasks = dict(tasks)
+        self.episode = object()
 
     def check(self, obs: Mapping) -> np.ndarray:
-        """:func:`check_observations` against this policy's layout and agents."""
+        """:func:`check_observations` against this policy's layout and agents
+        (``RuntimeError`` before the first ``reset``)."""
+        if not self.tasks:
+            raise RuntimeError(f"call reset(obs, infos) before act(obs): {type(self).__name__} has "
+                               f"no task specs yet")
         return check_observations(obs, self.layout.size, self._agent_set)
 
     def bounds(self, agent: str) -> tuple[np.ndarray, np.ndarray]:

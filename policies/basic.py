@@ -4,23 +4,33 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import TaskPolicy
+from .base import TaskPolicy, task_rng
 
 
 class RandomPolicy(TaskPolicy):
-    """Uniform random actions inside each agent's action box (seeded)."""
+    """Uniform random actions inside each agent's action box.
+
+    ``seed`` (an integer, or ``None`` for fresh entropy): every episode's stream is
+    seeded from it and the episode's task (:func:`~policies.base.task_rng`), so a
+    policy reused for many episodes acts as a fresh one would. Every step draws a
+    row for every possible agent, in the env's order, and hands them out by name:
+    the actions depend neither on the dict's order nor on who else is alive."""
 
     def __init__(self, env, seed: int | None = 0):
         super().__init__(env)
-        self.rng = np.random.default_rng(seed)
+        self.seed = seed
+
+    def set_tasks(self, tasks: dict[str, dict]) -> None:
+        super().set_tasks(tasks)
+        self.rng = (task_rng(self.tasks, salt=self.seed) if self.seed is not None
+                    else np.random.default_rng())
+        self._low = np.array([self.tasks[a]["action_low"] for a in self.agents], float)
+        self._high = np.array([self.tasks[a]["action_high"] for a in self.agents], float)
 
     def act(self, obs: dict) -> dict:
         self.check(obs)
-        out = {}
-        for a in obs:
-            lo, hi = self.bounds(a)
-            out[a] = self.rng.uniform(lo, hi).astype(np.float32)
-        return out
+        u = self.rng.uniform(self._low, self._high).astype(np.float32)
+        return {a: u[self._rank[a]] for a in obs}
 
 
 class NominalPolicy(TaskPolicy):

@@ -71,8 +71,9 @@ class FakeEnv:
                     rel[k, s] = diff[j]; rad[k, s] = self.obstacle_radii[j]; mask[k, s] = 1
         t_c = np.array([t["t_c"] for t in self.tasks])
         targets = np.array([t["target"] for t in self.tasks])
+        social = np.array([t["social"] for t in self.tasks])
         vec = self.obs_layout.pack(pos=self.pos, vel=self.vel, target_offset=targets - self.pos,
-                                   time_to_go=(t_c - self.t)[:, None], obs_rel_pos=rel,
+                                   time_to_go=(t_c - self.t)[:, None], social=social[:, None], obs_rel_pos=rel,
                                    obs_radius=rad, obs_mask=mask)
         return {a: vec[k] for k, a in enumerate(self.possible_agents)}
     def step(self, actions):
@@ -176,6 +177,7 @@ def _tasks_layout():
 def test_assumption_violations_raise(breaker, rule):
     env, obs, infos = _tasks_layout()
     breaker([infos[a]["task"] for a in env.possible_agents])
+    obs = env._obs()   # the env observes the broken task (else the policy refuses the mismatch)
     with pytest.raises(ValueError, match=rule), warnings.catch_warnings():
         warnings.simplefilter("ignore")
         STTPolicy(env).reset(obs, infos)

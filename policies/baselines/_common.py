@@ -31,7 +31,7 @@ import zlib
 
 import numpy as np
 
-from ..base import TaskPolicy
+from ..base import TaskPolicy, task_rng  # noqa: F401 - task_rng: part of this module's API
 from ..basic import NominalPolicy
 
 try:  # the `baselines` extra
@@ -108,15 +108,6 @@ def random_directions(rng: np.random.Generator, shape) -> np.ndarray:
     return v * rng.uniform(0.0, 1.0, shape[:-1])[..., None]
 
 
-def task_rng(tasks: dict, salt: int = 0) -> np.random.Generator:
-    """A random stream of one episode, seeded from its task (start and target
-    positions, as float64 bytes), not from any global state: the same env seed
-    gives the same stream in every process, another task another stream."""
-    key = b"".join(np.asarray(tasks[a]["start"], np.float64).tobytes()
-                   + np.asarray(tasks[a]["target"], np.float64).tobytes() for a in sorted(tasks))
-    return np.random.default_rng([int(salt), zlib.crc32(key)])
-
-
 class BaselinePolicy(TaskPolicy):
     """Base of the baselines: batching, task arrays, nominal input, counters.
 
@@ -185,7 +176,6 @@ class BaselinePolicy(TaskPolicy):
                             "action_high": np.full(self.dim, vmax)}
         self._vel_nominal.set_tasks(vel_tasks)
         self.counts = Counter()
-        self._cache_key = None
         self.rng = task_rng(self.tasks, salt=zlib.crc32(self.name.encode()))
 
     def velocity_bound(self, agent: str) -> float:
@@ -200,11 +190,21 @@ class BaselinePolicy(TaskPolicy):
     # --- per step helpers -------------------------------------------------
     def batch(self, obs: dict):
         """``(agents, views, arrays)``: views of the stacked float64 batch and
-        cached per-agent spec arrays (rho, lo, hi, bound, social, vmax)."""
+        cached per-agent spec arrays (rho, lo, hi, bound, social, vmax, t_c, and
+        ``rows``, each agent's index among ``possible_agents``).
+
+        The agents are taken in the env's order (``possible_agents``) whatever
+        the order of the dict, so the actions do not depend on it. The arrays are
+        cached per episode and set of agents (key ``(self.episode, agents)``)."""
         agents = list(obs)
-        X = self.check(obs).astype(np.float64)  # checked: finite, (B, size), B agents
-        views = self.layout.unpack(X)
-        key = tuple(agents)
+        X = self.check(obs)  # checked: finite, (B, size), B agents
+        if agents != self.agents:
+            rows = np.array([self._rank[a] for a in agents])
+            order = np.argsort(rows, kind="stable")
+            agents = [agents[k] for k in order]
+            X = X[order]
+        views = self.layout.unpack(X.astype(np.float64))
+        key = (self.episode, tuple(agents))
         if key != self._cache_key:
             spec = [self.tasks[a] for a in agents]
             self._arrays = {
@@ -213,12 +213,19 @@ class BaselinePolicy(TaskPolicy):
                 "hi": np.array([s["action_high"] for s in spec], float),
                 "social": np.array([s["social"] for s in spec], float),
                 "vmax": np.array([self.velocity_bound(a) for a in agents], float),
-                "index": np.array([s.get("index", k) for k, s in enumerate(spec)]),
+                "rows": np.array([self._rank[a] for a in agents], dtype=np.int64),
                 "t_c": np.array([s["t_c"] for s in spec], float),
             }
             self._arrays["bound"] = self._arrays["hi"].min(axis=1)
             self._cache_key = key
         return agents, views, self._arrays
+
+    def agent_directions(self, arrays) -> np.ndarray:
+        """This step's random directions (:func:`random_directions`) of the batch's
+        agents (B, d): one row drawn for every possible agent, in the env's order,
+        and picked by agent, so an agent's draw depends on its name, not on where
+        it stands in the dict or on who else is alive."""
+        return random_directions(self.rng, (len(self.agents), self.dim))[arrays["rows"]]
 
     def nominal_input(self, obs: dict, agents) -> np.ndarray:
         """``û`` (B, d): NominalPolicy's command (velocity for order 1,

@@ -88,7 +88,7 @@ import math
 
 import numpy as np
 
-from ._common import EXIT_OPTIMAL, INF, BaselinePolicy, random_directions, scale_into_box, solve_qp
+from ._common import EXIT_OPTIMAL, INF, BaselinePolicy, scale_into_box, solve_qp
 
 RVO_EPS = 1e-5
 
@@ -317,7 +317,7 @@ class ORCAPolicy(BaselinePolicy):
         """RVO2's deadlock perturbation of the preferred velocity (see the card):
         ``v_pref + perturbation · v_max · ξ``, ``ξ`` a fresh seeded random
         direction times a length uniform in [0, 1] at every step."""
-        return v + (self.perturbation * arrays["vmax"])[:, None] * random_directions(self.rng, v.shape)
+        return v + (self.perturbation * arrays["vmax"])[:, None] * self.agent_directions(arrays)
 
     def act(self, obs: dict) -> dict:
         agents, views, arrays = self.batch(obs)

@@ -113,7 +113,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._common import EXIT_OPTIMAL, INF, BaselinePolicy, require_daqp, random_directions, right_hand, solve_qp, unit
+from ._common import EXIT_OPTIMAL, INF, BaselinePolicy, require_daqp, right_hand, solve_qp, unit
 
 _EPS = 1e-9
 
@@ -251,7 +251,7 @@ class CBFPolicyBase(BaselinePolicy):
         near = np.clip((D + L - d) / L, 0.0, 1.0)
         W = (ahead * near * (views["nbr_mask"] > 0.5)).max(axis=1, initial=0.0)
         turned, _ = unit(g + (self.right_hand_gain * W)[:, None] * right_hand(g)
-                         + self.perturbation * random_directions(self.rng, g.shape))
+                         + self.perturbation * self.agent_directions(arrays))
         return turned * speed[:, None]
 
     def pair_shares(self, s_i: np.ndarray, s_j: np.ndarray) -> np.ndarray:

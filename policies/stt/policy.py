@@ -27,7 +27,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from ..base import check_observations
+from ..base import check_observations, check_tasks_match
 from . import kernels
 from .config import STTConfig, known_bounds
 from .control import ControlResult, pack_control_params, stage1_velocity
@@ -246,6 +246,9 @@ class STTPolicy:
     # ------------------------------------------------------------------
     def reset(self, obs, infos):
         tasks = self._tasks(infos)
+        # observations of another env than the specs' (or of too many agents): a clear
+        # error here, not an Assumption 3 message about tubes the tasks do not have
+        check_tasks_match(obs, dict(zip(self.agents, tasks)), self.layout)
         config = self.user_config if self.user_config is not None else STTConfig.for_tasks(tasks)
         self.config = cfg = config.resolve(tasks)
         self.tasks = tasks
