@@ -16,7 +16,9 @@ from the env's RNG,
 with P = Q diag(p) Q^T positive semidefinite (p in [0, g_span]) and S = K - K^T
 skew-symmetric (K entries normal with std g_skew: the input direction is turned
 by up to a few tens of degrees), so the symmetric part of g is g_min I + sigma(x) P and its smallest eigenvalue is
->= g_min for every state (Assumption 2, assum:pd). L is a length scale of the arena.
+>= g_min for every state (Assumption 2, assum:pd). L is a length scale of the arena
+(``length_scale``; the env passes the largest extent of the layout's starts and
+targets along one axis, so f and g vary as much over any arena's size).
 
 The disturbance is a smooth function of continuous time (sums of sinusoids with
 random frequencies and phases), radially clipped so that ||w_z(t)|| <= w_max at
