@@ -3,6 +3,7 @@ dicts, dicts in another key order, a policy reset with another env's observation
 the same object over many episodes and seeds, a reset in the middle of an episode,
 long episodes and agents that end early."""
 
+import copy
 import importlib.util
 import warnings
 
@@ -259,3 +260,18 @@ def test_policies_go_on_for_the_agents_left_when_others_end_early(name):
         if not env.agents or (ended_at is not None and step > ended_at + 60):
             break
     assert ended_at is not None
+
+
+@pytest.mark.parametrize("name", ["sbc", "orca"])
+def test_baseline_nudges_are_handed_out_by_agent_name_whoever_else_is_alive(name):
+    from policies.baselines._common import random_directions
+
+    env = _env()
+    obs, infos = env.reset(seed=0)
+    policy = _policy(name, env)
+    _reset(policy, obs, infos)
+    agents, _, arrays = policy.batch({a: obs[a] for a in ("agent_3", "agent_1")})
+    assert agents == ["agent_1", "agent_3"]    # the env's order, whatever the dict's
+    twin = copy.deepcopy(policy.rng)
+    every = random_directions(twin, (5, 2))    # one row per possible agent, in the env's order
+    np.testing.assert_array_equal(policy.agent_directions(arrays), every[[1, 3]])

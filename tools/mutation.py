@@ -1,7 +1,7 @@
 """Mutation testing of stt-env, on demand (not in CI); see docs/testing.md.
 
     python tools/mutation.py                # --planted --kernels: the curated lists
-    python tools/mutation.py --planted      # the bugs of issue 19, planted one at a time
+    python tools/mutation.py --planted      # the planted bugs (issues 19, 29), one at a time
     python tools/mutation.py --kernels      # curated mutants of the numba kernels
     python tools/mutation.py --mutmut       # mutmut 3 on the pure-Python core
     python tools/mutation.py --only NAME    # one curated mutant (repeatable)
@@ -80,6 +80,78 @@ PLANTED = [
     Mutant("late-from-2-t_c", "stt_env/rewards.py",
            "late = (~inside) & (t >= t_c)", "late = (~inside) & (t >= 2 * t_c)",
            ENV_TESTS, "late penalty starting at 2 t_c instead of t_c"),
+]
+
+POLICY_LIFECYCLE_TESTS = ("tests/test_policy_lifecycle.py", "tests/test_rules.py")
+ENV_LIFECYCLE_TESTS = ("tests/test_env_lifecycle.py", "tests/test_dynamics.py")
+RULE_TESTS = ("tests/test_rules.py", "tests/test_policy_lifecycle.py")
+RESUME_TESTS = ("tests/test_compare.py",)
+
+# A second round (issue 29): slips in a policy's lifecycle (reset in mid-episode,
+# reuse over episodes), in the env's reset and action checks, in documented rules,
+# in the certificate's report and in a sweep's resume. Each is caught by the fast
+# suite (docs/testing.md lists the first failing test).
+PLANTED_LIFECYCLE = [
+    Mutant("stt-clock-from-zero-after-reset", "policies/stt/policy.py",
+           "t0 = round(t0 / self.dt) * self.dt", "t0 = 0.0", POLICY_LIFECYCLE_TESTS,
+           "an STT policy reset in mid-episode starts its clock at 0, not at the env's time"),
+    Mutant("baseline-cache-outlives-episode", "policies/baselines/_common.py",
+           "key = (self.episode, tuple(agents))", "key = tuple(agents)", POLICY_LIFECYCLE_TESTS,
+           "the baselines' per-agent arrays (t_c, bounds) kept from the previous episode"),
+    Mutant("baseline-rng-kept-across-episodes", "policies/baselines/_common.py",
+           "self.rng = task_rng(self.tasks, salt=zlib.crc32(self.name.encode()))",
+           "self.rng = getattr(self, 'rng', None) or task_rng(self.tasks, salt=zlib.crc32(self.name.encode()))",
+           POLICY_LIFECYCLE_TESTS, "the deadlock perturbations continue the previous episode's stream"),
+    Mutant("random-seeded-once", "policies/basic.py",
+           "self.rng = (task_rng(self.tasks, salt=self.seed) if self.seed is not None",
+           "self.rng = getattr(self, 'rng', None) or (task_rng(self.tasks, salt=self.seed) if self.seed is not None",
+           POLICY_LIFECYCLE_TESTS, "the random policy's stream is seeded at the first episode only"),
+    Mutant("baseline-dict-order-kept", "policies/baselines/_common.py",
+           "if agents != self.agents:\n            rows", "if False:\n            rows", POLICY_LIFECYCLE_TESTS,
+           "the baselines take the agents in the dict's order (perturbations by position)"),
+    Mutant("baseline-nudge-by-position", "policies/baselines/_common.py",
+           "[arrays[\"rows\"]]", "[:len(arrays[\"rows\"])]", POLICY_LIFECYCLE_TESTS,
+           "a perturbation row goes to the agent's position in the batch, not to its name"),
+    Mutant("policy-other-env-targets-unchecked", "policies/base.py",
+           "off = np.abs(seen - target) > tol", "off = np.zeros(seen.shape, dtype=bool)",
+           POLICY_LIFECYCLE_TESTS, "a policy reset with another env's observations does not compare the targets"),
+    Mutant("env-state-before-reset", "stt_env/env.py",
+           "        if not hasattr(self, \"pos\"):\n            raise RuntimeError(\"call reset() before state()\")\n",
+           "", ENV_LIFECYCLE_TESTS, "env.state() before reset fails with an AttributeError"),
+    Mutant("env-float-seed-truncated", "stt_env/env.py",
+           "seed = check.integer(\"seed\", seed, 0)", "seed = int(seed)", ENV_LIFECYCLE_TESTS,
+           "reset(seed=2.5) silently runs seed 2"),
+    Mutant("env-string-action-parsed", "stt_env/env.py",
+           "live = np.asarray([actions[a] for a in self.agents])",
+           "live = np.asarray([actions[a] for a in self.agents], dtype=np.float64)", ENV_LIFECYCLE_TESTS,
+           "an action \"0.5\" (a string) is parsed as the number 0.5"),
+    Mutant("env-reset-options-ignored", "stt_env/env.py",
+           "            if options:\n                warnings.warn(", "            if False:\n                warnings.warn(",
+           ENV_LIFECYCLE_TESTS, "reset(options=...) ignores unknown keys silently"),
+    Mutant("dynamics-scale-first-axis", "stt_env/env.py",
+           "axis=0).max()) or 1.0", "axis=0)[0]) or 1.0", ENV_LIFECYCLE_TESTS,
+           "the randomized dynamics scale with the layout's x extent only"),
+    Mutant("stt-list-valid-for-a-whole-skin", "policies/stt/kernels/grid.py",
+           "half2 = (0.5 * skin) ** 2", "half2 = (2.0 * skin) ** 2", RULE_TESTS,
+           "the STT neighbour list is kept until a centre moved 2 skins (misses neighbours)"),
+    Mutant("orca-reciprocity-half", "policies/baselines/orca.py",
+           "alpha_n = s_i / np.maximum(s_i + s_j, 1e-12)", "alpha_n = 0.5 + 0.0 * s_j",
+           RULE_TESTS, "ORCA takes half of the avoidance whatever the social indices"),
+    Mutant("wbvc-gamma-is-s", "policies/baselines/wbvc.py",
+           "gam = 1.0 - views[\"social\"][:, 0]", "gam = views[\"social\"][:, 0]", RULE_TESTS,
+           "WBVC's own egoism is s instead of 1 - s"),
+    Mutant("certificate-body-margin-without-body", "stt_apps/evaluation.py",
+           "body_margin = radii - err - body_radius[None, :]", "body_margin = radii - err",
+           RULE_TESTS, "the certificate's body margin forgets the body radius"),
+    Mutant("certificate-obstacle-gap-without-radius", "stt_apps/evaluation.py",
+           "(dist - obstacle_radius[idx] - radii[k, rows])", "(dist - radii[k, rows])",
+           RULE_TESTS, "the certificate's tube-obstacle gap forgets the obstacle's radius"),
+    Mutant("resume-keeps-half-record", "stt_apps/compare.py",
+           "f.truncate(len(data) - len(tail))", "f.truncate(len(data))", RESUME_TESTS,
+           "a resumed sweep leaves the half-written last record in its cache"),
+    Mutant("resume-without-newline", "stt_apps/compare.py",
+           "            with open(path, \"ab\") as f:\n                f.write(b\"\\n\")\n", "",
+           RESUME_TESTS, "a resumed sweep appends after a last record that has no newline"),
 ]
 
 STT_TESTS = ("tests/test_stt_kernels.py", "tests/test_stt_tubes.py", "tests/test_stt_control.py",
@@ -240,14 +312,14 @@ def run_mutmut() -> int:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--planted", action="store_true", help="the bugs of issue 19")
+    ap.add_argument("--planted", action="store_true", help="the planted bugs (issues 19 and 29)")
     ap.add_argument("--kernels", action="store_true", help="curated mutants of the numba kernels")
     ap.add_argument("--mutmut", action="store_true", help="mutmut on the pure-Python core")
     ap.add_argument("--only", action="append", default=[], metavar="NAME",
                     help="run only this curated mutant (repeatable)")
     ap.add_argument("--list", action="store_true", help="list the curated mutants and exit")
     args = ap.parse_args(argv)
-    curated = PLANTED + KERNELS
+    curated = PLANTED + PLANTED_LIFECYCLE + KERNELS
     if args.list:
         for m in curated:
             print(f"{m.name:<36} {m.path:<20} {m.what}")
@@ -260,7 +332,7 @@ def main(argv=None) -> int:
     else:
         if not (args.planted or args.kernels or args.mutmut):
             args.planted = args.kernels = True
-        chosen = (PLANTED if args.planted else []) + (KERNELS if args.kernels else [])
+        chosen = ((PLANTED + PLANTED_LIFECYCLE) if args.planted else []) + (KERNELS if args.kernels else [])
     rc = 0
     if chosen:
         results = run_curated(chosen)
