@@ -46,7 +46,7 @@ def check_observations(obs: Mapping, size: int, agents: Iterable[str] | None = N
         return batch
     try:
         batch = np.array(list(obs.values()))
-    except (ValueError, TypeError):  # ragged shapes or odd objects
+    except Exception:  # noqa: BLE001 - ragged shapes or odd objects: named per agent below
         batch = None
     if (batch is not None and batch.shape == (len(obs), size) and batch.dtype.kind in "fiu"
             and np.isfinite(batch).all()):

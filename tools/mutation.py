@@ -129,7 +129,7 @@ PLANTED_LIFECYCLE = [
            "            if options:\n                warnings.warn(", "            if False:\n                warnings.warn(",
            ENV_LIFECYCLE_TESTS, "reset(options=...) ignores unknown keys silently"),
     Mutant("dynamics-scale-first-axis", "stt_env/env.py",
-           "axis=0).max()) or 1.0", "axis=0)[0]) or 1.0", ENV_LIFECYCLE_TESTS,
+           "axis=0).max()) or 1.0", "axis=0)[0]) or 1.0", RULE_TESTS,
            "the randomized dynamics scale with the layout's x extent only"),
     Mutant("stt-list-valid-for-a-whole-skin", "policies/stt/kernels/grid.py",
            "half2 = (0.5 * skin) ** 2", "half2 = (2.0 * skin) ** 2", RULE_TESTS,
