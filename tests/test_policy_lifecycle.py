@@ -275,3 +275,26 @@ def test_baseline_nudges_are_handed_out_by_agent_name_whoever_else_is_alive(name
     twin = copy.deepcopy(policy.rng)
     every = random_directions(twin, (5, 2))    # one row per possible agent, in the env's order
     np.testing.assert_array_equal(policy.agent_directions(arrays), every[[1, 3]])
+
+
+def test_random_actions_fill_the_box_and_follow_the_seed():
+    from policies.basic import RandomPolicy
+
+    env = _env(action_bound=2.0)
+    obs, infos = env.reset(seed=0)
+
+    def draws(policy, steps=200):
+        _reset(policy, obs, infos)
+        out = np.stack([_rows(policy.act(obs), env.possible_agents) for _ in range(steps)])
+        assert policy.act(obs)["agent_0"].dtype == np.float32
+        return out
+
+    default = draws(make_policy("random", env))
+    assert np.array_equal(default, draws(RandomPolicy(env, seed=0)))   # seed 0 by default
+    assert default.min() >= -2.0 and default.max() <= 2.0
+    assert default.min() < -1.9 and default.max() > 1.9                # the whole box [-2, 2]
+    seven = draws(RandomPolicy(env, seed=7))
+    assert np.array_equal(seven, draws(RandomPolicy(env, seed=7)))
+    assert not np.array_equal(seven, default)
+    fresh = [draws(RandomPolicy(env, seed=None), steps=3) for _ in range(2)]
+    assert not np.array_equal(*fresh)                                  # fresh entropy
