@@ -12,6 +12,12 @@ the PettingZoo MPE ``simple_spread`` peer, against n.
   in 2D, same protocol; ratio ours / peer. Where the peer does not run, its cells
   say why (not installed, no simple_spread in this mpe2, 3D, n above 20).
 
+* Construction: building the env and its first reset at n = 1000 and 10000 (2D
+  and 3D), each in a fresh process after a warm-up at n = 50 (compiled code
+  loaded): seconds and peak resident memory (goal: under 10 s and 500 MB at
+  n = 10000; pairwise (n, n) arrays or n bodies added at one point took 210-350 s
+  and 2.9 GB). ``--construction-only`` runs just this part.
+
 n >= 100 uses the constant-density crowd layout (``layout="disc"`` in 2D,
 ``swap="pairs"``). Writes ``scale.md`` and ``scale.png`` into ``--out DIR``
 (default ``out/benchmarks``; ``--out docs/benchmarks`` for the shipped table).
@@ -21,6 +27,8 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import json
+import subprocess
 import pkgutil
 import platform
 import re
@@ -48,6 +56,60 @@ def crowd_kw(dim: int, n: int) -> dict:
     if n < 100:
         return {}
     return {"layout": "disc", "swap": "pairs"} if dim == 2 else {"swap": "pairs"}
+
+
+BUILD_NS = (1000, 10000)
+BUILD_GOAL = (10.0, 500.0)  # seconds for build + first reset, MB peak resident, at n = 10000
+
+
+def build_child(dim: int, n: int) -> dict:
+    """In this (fresh) process: warm up at n = 50, then build the env and reset it
+    once at n; seconds of each and the peak resident set of the process (MB)."""
+    import resource
+
+    mod = nav2d_v0 if dim == 2 else nav3d_v0
+    kw = crowd_kw(dim, 100)
+    mod.parallel_env(scenario="random_swap", n_agents=50, **kw).reset(seed=0)
+    t0 = time.perf_counter()
+    env = mod.parallel_env(scenario="random_swap", n_agents=n, **kw)
+    t1 = time.perf_counter()
+    env.reset(seed=0)
+    t2 = time.perf_counter()
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0   # kB on Linux
+    return {"dim": dim, "n": n, "build_s": t1 - t0, "reset_s": t2 - t1, "peak_mb": peak}
+
+
+def build_and_reset(dim: int, n: int) -> dict:
+    """:func:`build_child` in a fresh interpreter (a clean peak-memory figure)."""
+    out = subprocess.run([sys.executable, __file__, "--construction-child", str(dim), str(n)],
+                         capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def construction_lines(rows) -> list[str]:
+    lines = ["## Construction and reset", "",
+             "Env construction and its first `reset(seed=0)`, `random_swap` crowd layout, each in a fresh "
+             "process after a warm-up at n = 50; peak resident memory of that process. "
+             f"Goal at n = 10000: build + reset < {BUILD_GOAL[0]:g} s, < {BUILD_GOAL[1]:g} MB.", "",
+             "| dim | n | build (s) | reset (s) | build + reset (s) | peak RSS (MB) | goal met |",
+             "|---:|---:|---:|---:|---:|---:|---|"]
+    for r in rows:
+        total = r["build_s"] + r["reset_s"]
+        met = "yes" if total < BUILD_GOAL[0] and r["peak_mb"] < BUILD_GOAL[1] else "**no**"
+        lines.append(f"| {r['dim']}D | {r['n']} | {r['build_s']:.2f} | {r['reset_s']:.2f} | {total:.2f} | "
+                     f"{r['peak_mb']:.0f} | {met if r['n'] == BUILD_NS[-1] else '–'} |")
+    return lines + [""]
+
+
+def measure_construction() -> list[dict]:
+    rows = []
+    for dim in (2, 3):
+        for n in BUILD_NS:
+            rows.append(build_and_reset(dim, n))
+            r = rows[-1]
+            print(f"{dim}D n={n:6d}: build {r['build_s']:.2f} s, reset {r['reset_s']:.2f} s, "
+                  f"peak {r['peak_mb']:.0f} MB", flush=True)
+    return rows
 
 
 def mpe_peer():
@@ -98,7 +160,16 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--repeats", type=int, default=3)
     report.add_out_argument(ap, "scale.md and scale.png")
+    ap.add_argument("--construction-only", action="store_true",
+                    help="only the construction and reset figures (printed, nothing written)")
+    ap.add_argument("--construction-child", nargs=2, type=int, metavar=("DIM", "N"), help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.construction_child:
+        print(json.dumps(build_child(*args.construction_child)))
+        return
+    if args.construction_only:
+        print("\n".join(construction_lines(measure_construction())))
+        return
     ref_before = machine.reference_seconds()
     print(f"machine reference (10^7 Python additions): {ref_before:.2f} s", flush=True)
     peer_module, peer_name = mpe_peer()
@@ -120,6 +191,7 @@ def main() -> None:
             print(f"{dim}D n={n:5d}: STT act {row['act']:8.1f} µs, kernel {row['kernel']:8.1f} µs; "
                   f"env {rate:10,.0f} agent-steps/s ({lean:10,.0f} with step_infos='arrays')" + (f"; MPE {peer:8,.0f} (x{rate / peer:.0f})" if peer else ""),
                   flush=True)
+    built = measure_construction()
     ref_after = machine.reference_seconds()
     lines = ["# Speed and scale", "",
              f"One run of `python benchmarks/scale.py` (steps {args.steps}, repeats {args.repeats}), medians; "
@@ -141,6 +213,7 @@ def main() -> None:
         lines.append(f"| {r['dim']}D | {r['n']} | {r['act']:.1f} | {r['kernel']:.1f} | {r['env']:,.0f} | "
                      f"{r['lean']:,.0f} | {peer} | {ratio} |")
     lines += ["", "![cost against n](scale.png)", ""]
+    lines += construction_lines(built)
     path = report.write(args.out, "scale.md", "\n".join(lines))
     _plot(rows, path.with_suffix(".png"))
 

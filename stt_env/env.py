@@ -8,7 +8,9 @@ physics.
 
 from __future__ import annotations
 
+import copy
 import math
+from collections.abc import Sequence
 
 import gymnasium
 import numpy as np
@@ -56,6 +58,26 @@ def _drops_batch(name):
 for _name in ("__setitem__", "__delitem__", "__ior__", "update", "pop", "popitem", "setdefault", "clear"):
     setattr(Observations, _name, _drops_batch(_name))
 
+
+
+class _TaskSpecs(Sequence):
+    """The agents' task specs of an episode (:meth:`stt_env.task.Task.agent_spec`),
+    each built at its first use: at n = 10^4 building them all took a second of
+    every reset."""
+
+    def __init__(self, task, dt: float, bounds: dict):
+        self._task, self._dt, self._bounds = task, dt, bounds
+        self._specs: list = [None] * task.n_agents
+
+    def __len__(self) -> int:
+        return len(self._specs)
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return [self[i] for i in range(len(self))[k]]
+        if self._specs[k] is None:
+            self._specs[k] = self._task.agent_spec(range(len(self))[k], self._dt, **self._bounds)
+        return self._specs[k]
 
 
 # The flat per-agent info keys (also the step_arrays keys), in the order
@@ -158,10 +180,12 @@ class NavEnv(ParallelEnv):
                            if max_cycles is None else max_cycles)
         obs_space = gymnasium.spaces.Box(-np.inf, np.inf, (self.obs_layout.size,), np.float32)
         self.observation_spaces = {a: obs_space for a in self.possible_agents}
-        self.action_spaces = {
-            a: gymnasium.spaces.Box(-float(b), float(b), (self.dim,), np.float32)
-            for a, b in zip(self.possible_agents, self.task.action_bound)
-        }
+        # one Box per agent (each has its own sampling RNG), copied from one per
+        # distinct bound: building 10^4 Boxes took seconds
+        protos = {float(b): gymnasium.spaces.Box(-float(b), float(b), (self.dim,), np.float32)
+                  for b in np.unique(self.task.action_bound)}
+        self.action_spaces = {a: copy.copy(protos[float(b)])
+                              for a, b in zip(self.possible_agents, self.task.action_bound)}
         self._action_low = -self.task.action_bound[:, None]
         self._action_high = self.task.action_bound[:, None]
         state_size = 1 + n * (3 * self.dim + 2) + m * (2 * self.dim + 1)
@@ -207,7 +231,7 @@ class NavEnv(ParallelEnv):
         self._live = set(self.agents)
         self.alive = np.ones(n, dtype=bool)
         self.clipped_steps = np.zeros(n, dtype=np.int64)
-        self.specs = [task.agent_spec(k, self.dt, **self.known_bounds()) for k in range(n)]
+        self.specs = _TaskSpecs(task, self.dt, self.known_bounds())
         self._geom = self._sense()
         self.monitor.observe_start(self.pos, self._geom)
         self._dist = np.linalg.norm(self.pos - task.target, axis=1)

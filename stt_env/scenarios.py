@@ -194,13 +194,13 @@ MAX_DART_BATCHES = 200  # rejection sampling of _random_points gives up after th
 def _random_points(rng, n, dim, extent, min_sep, shape="cube", keyword="the extent"):
     """n points with pairwise distance >= min_sep, uniform in a cube of side
     ``extent`` or a ball of diameter ``extent``, by dart throwing on a grid
-    (cell min_sep / sqrt(dim): at most one point per cell, O(n) per point).
+    of the kept points (:class:`stt_env.spatial.DartBoard`: O(1) per dart, O(n) memory).
 
     Bounded: a layout the volume cannot hold (n disjoint balls of radius
     min_sep / 2 inside the region grown by min_sep / 2) raises at once, and any
     other raises after :data:`MAX_DART_BATCHES` batches of darts; the error
     names ``keyword``, the keyword that sized the region."""
-    from .spatial import neighbours_within
+    from .spatial import DartBoard
 
     ball_volume = math.pi ** (dim / 2) / math.gamma(dim / 2 + 1)  # of the unit ball
     region = (extent + min_sep) ** dim if shape == "cube" else ball_volume * ((extent + min_sep) / 2) ** dim
@@ -208,43 +208,30 @@ def _random_points(rng, n, dim, extent, min_sep, shape="cube", keyword="the exte
             f"enlarge {keyword} or lower n_agents")
     if n * ball_volume * (min_sep / 2) ** dim > region:
         raise ValueError(fail + " (they do not fit)")
-    pts = np.empty((0, dim))
+    board = DartBoard(n, dim, -extent / 2, extent / 2, min_sep)
     tries = 0
-    while pts.shape[0] < n:
-        batch = rng.uniform(-extent / 2, extent / 2, size=(max(64, 2 * (n - pts.shape[0])), dim))
+    while board.count < n:
+        batch = rng.uniform(-extent / 2, extent / 2, size=(max(64, 2 * (n - board.count)), dim))
         if shape == "ball":
             batch = batch[np.linalg.norm(batch, axis=1) <= extent / 2]
-        for p in batch:
-            if pts.shape[0] == n:
-                break
-            offsets, _, _ = neighbours_within(p[None], pts, min_sep, min_sep) if pts.shape[0] else (
-                np.zeros(2, dtype=np.int64), None, None)
-            if offsets[1] == 0:
-                pts = np.vstack([pts, p])
+        board.throw(batch)
         tries += 1
-        if tries > MAX_DART_BATCHES and pts.shape[0] < n:
-            raise ValueError(fail + f" ({pts.shape[0]} placed after {MAX_DART_BATCHES} batches of darts)")
-    return pts
+        if tries > MAX_DART_BATCHES and board.count < n:
+            raise ValueError(fail + f" ({board.count} placed after {MAX_DART_BATCHES} batches of darts)")
+    return board.pts
 
 
 def _pair_targets(rng, start):
     """Targets that swap nearby agents pairwise (a 3-cycle takes an odd one out):
     the crowd stays spread out, unlike an antipodal swap through one point."""
-    from .spatial import neighbours_within
+    from .spatial import nearest_distances, neighbours_within, pair_up
 
     n = start.shape[0]
     order = rng.permutation(n)
     partner = np.full(n, -1)
-    radius = 4.0 * np.median(np.sort(np.linalg.norm(start[:, None] - start[None], axis=-1), axis=1)[:, 1]) \
-        if n > 1 else 1.0
+    radius = 4.0 * np.median(nearest_distances(start)) if n > 1 else 1.0
     offsets, index, _ = neighbours_within(start, start, radius, radius)
-    for i in order:
-        if partner[i] >= 0:
-            continue
-        for j in index[offsets[i]:offsets[i + 1]]:
-            if j != i and partner[j] < 0:
-                partner[i], partner[j] = j, i
-                break
+    pair_up(order, offsets, index, partner)
     single = np.nonzero(partner < 0)[0]
     target = start.copy()
     paired = partner >= 0

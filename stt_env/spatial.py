@@ -160,3 +160,145 @@ def sort_row(key, index, lo, hi):
             w -= 1
         key[w + 1] = kv
         index[w + 1] = iv
+
+
+def ball_overlaps(centres, radii, other=None, other_radii=None):
+    """Index pairs ``(k, l)`` whose balls ``B(centres[k], radii[k])`` and
+    ``B(other[l], other_radii[l])`` intersect (``dist <= r_k + r_l``), in
+    lexicographic order, found through the grid: O(n x neighbours) time and
+    memory. Without ``other`` the pairs of ``centres`` with itself, ``k < l``."""
+    same = other is None
+    other, other_radii = (centres, radii) if same else (other, other_radii)
+    if centres.shape[0] == 0 or other.shape[0] == 0 or (same and centres.shape[0] < 2):
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    reach = float(radii.max()) + float(other_radii.max())
+    # a hair wider than the largest contact distance: the test below is the exact one
+    rows, index, dist = pairs_within(np.ascontiguousarray(centres, dtype=np.float64),
+                                     np.ascontiguousarray(other, dtype=np.float64),
+                                     reach * (1.0 + 1e-9) + 1e-300, unique=same)
+    hit = dist <= radii[rows] + other_radii[index]
+    rows, index = rows[hit], index[hit]
+    order = np.lexsort((index, rows))
+    return rows[order], index[order]
+
+
+def nearest_distances(points):
+    """Distance from every point to its nearest other point (``inf`` for a lone
+    point), through the grid: the search radius starts at the mean spacing of the
+    points' box and doubles for the points still without a neighbour."""
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    n, d = points.shape
+    out = np.full(n, np.inf)
+    if n < 2:
+        return out
+    span = float(np.max(points.max(axis=0) - points.min(axis=0)))
+    if span == 0.0:  # every point in one place
+        out[:] = 0.0
+        return out
+    radius = span / n ** (1.0 / d)
+    todo = np.arange(n)
+    while todo.size:
+        offsets, _, dist = neighbours_within(points[todo], points, radius, radius)
+        found = np.diff(offsets) >= 2   # the row holds the point itself
+        out[todo[found]] = dist[offsets[:-1][found] + 1]
+        todo = todo[~found]
+        radius *= 2.0
+    return out
+
+
+@njit(cache=True)
+def throw_darts(darts, pts, count, want, min_sep, lo, cell, shape, head, nxt):
+    """Rejection sampling of points at least ``min_sep`` apart, in place: each dart
+    of ``darts (k, d)`` (in order) is kept, as row ``count`` of ``pts``, when no
+    kept point lies within ``min_sep`` (``||p - q||^2 <= min_sep^2`` rejects),
+    until ``want`` points are kept. The kept points are on a grid of cells of
+    side ``cell >= min_sep`` from ``lo`` with ``shape`` cells per axis (``head``:
+    the last point of each cell, ``nxt``: the point before it in its cell, -1
+    ends a list). Returns the new count. The test is that of
+    :func:`neighbours_within` for one query, so a layout is the same as by
+    querying the kept points one dart at a time."""
+    d = darts.shape[1]
+    r2 = min_sep * min_sep
+    s0 = shape[0]
+    s1 = shape[1] if d > 1 else 1
+    s2 = shape[2] if d > 2 else 1
+    for t in range(darts.shape[0]):
+        if count == want:
+            break
+        q0 = darts[t, 0]
+        q1 = _axis(darts, t, 1, 0.0)
+        q2 = _axis(darts, t, 2, 0.0)
+        c0 = min(max(int(np.floor((q0 - lo[0]) / cell)), 0), s0 - 1)
+        c1 = min(max(int(np.floor((q1 - (lo[1] if d > 1 else 0.0)) / cell)), 0), s1 - 1)
+        c2 = min(max(int(np.floor((q2 - (lo[2] if d > 2 else 0.0)) / cell)), 0), s2 - 1)
+        free = True
+        for a in range(max(c0 - 1, 0), min(c0 + 1, s0 - 1) + 1):
+            for b in range(max(c1 - 1, 0), min(c1 + 1, s1 - 1) + 1):
+                for e in range(max(c2 - 1, 0), min(c2 + 1, s2 - 1) + 1):
+                    j = head[(a * s1 + b) * s2 + e]
+                    while j >= 0:
+                        dx = pts[j, 0] - q0
+                        dy = _axis(pts, j, 1, 0.0) - q1
+                        dz = _axis(pts, j, 2, 0.0) - q2
+                        if dx * dx + dy * dy + dz * dz <= r2:
+                            free = False
+                            break
+                        j = nxt[j]
+                    if not free:
+                        break
+                if not free:
+                    break
+            if not free:
+                break
+        if free:
+            for a in range(d):
+                pts[count, a] = darts[t, a]
+            k = (c0 * s1 + c1) * s2 + c2
+            nxt[count] = head[k]
+            head[k] = count
+            count += 1
+    return count
+
+
+class DartBoard:
+    """The state of :func:`throw_darts` for ``want`` points ``min_sep`` apart in the
+    box ``[lo, hi]`` (cells coarsened so that there are at most about
+    ``MAX_CELLS_PER_POINT * want`` of them: memory O(n))."""
+
+    def __init__(self, want: int, dim: int, lo, hi, min_sep: float):
+        self.want, self.min_sep = int(want), float(min_sep)
+        self.lo = np.asarray(lo, dtype=np.float64) * np.ones(dim)
+        span = np.asarray(hi, dtype=np.float64) * np.ones(dim) - self.lo
+        cell = max(self.min_sep, 1e-300)
+        while np.prod(np.floor(span / cell) + 1.0) > MAX_CELLS_PER_POINT * self.want + 8:
+            cell *= 2.0
+        self.cell = cell
+        self.shape = (np.floor(span / cell) + 1.0).astype(np.int64)
+        self.head = np.full(int(np.prod(self.shape)), -1, dtype=np.int64)
+        self.nxt = np.full(self.want, -1, dtype=np.int64)
+        self.pts = np.empty((self.want, dim))
+        self.count = 0
+
+    def throw(self, darts) -> int:
+        """Keep the darts (in order) that are ``min_sep`` clear of every kept point;
+        returns how many points are kept."""
+        self.count = throw_darts(np.ascontiguousarray(darts, dtype=np.float64), self.pts, self.count,
+                                 self.want, self.min_sep, self.lo, self.cell, self.shape, self.head,
+                                 self.nxt)
+        return self.count
+
+
+@njit(cache=True)
+def pair_up(order, offsets, index, partner):
+    """Greedy matching on CSR neighbour rows, in place: in ``order``, an agent
+    without a partner takes the first agent of its row (nearest first) that has
+    none either (``partner`` is -1 for the unmatched)."""
+    for i in order:
+        if partner[i] >= 0:
+            continue
+        for s in range(offsets[i], offsets[i + 1]):
+            j = index[s]
+            if j != i and partner[j] < 0:
+                partner[i] = j
+                partner[j] = i
+                break

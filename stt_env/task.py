@@ -16,6 +16,7 @@ from typing import TypedDict
 import numpy as np
 
 from .obstacles import ObstacleSet
+from .spatial import ball_overlaps
 
 
 class TaskSpec(TypedDict):
@@ -106,11 +107,9 @@ class Task:
 
 
 def _pairs_closer_than(points: np.ndarray, radii: np.ndarray):
-    """Index pairs (k, l), k < l, whose balls B(points, radii) intersect."""
-    diff = points[:, None, :] - points[None, :, :]
-    dist = np.linalg.norm(diff, axis=-1)
-    overlap = dist <= radii[:, None] + radii[None, :]
-    k, l = np.nonzero(np.triu(overlap, 1))
+    """Index pairs (k, l), k < l, whose balls B(points, radii) intersect, in
+    lexicographic order (through the grid: O(n) memory at any n)."""
+    k, l = ball_overlaps(points, radii)
     return list(zip(k.tolist(), l.tolist()))
 
 
@@ -187,10 +186,9 @@ def validate_task(task: Task) -> None:
     ):
         if static.size == 0:
             break
-        dist = np.linalg.norm(centres[:, None, :] - obs.p0[None, static, :], axis=-1)
-        hit = dist <= radii[:, None] + obs.radius[None, static]
-        if np.any(hit):
-            k, j = np.argwhere(hit)[0]
+        hit_k, hit_j = ball_overlaps(centres, radii, obs.p0[static], obs.radius[static])
+        if hit_k.size:
+            k, j = hit_k[0], hit_j[0]
             raise ValueError(
                 f"static obstacle {int(static[j])} overlaps the {ball} ball of agent {int(k)} "
                 f"(Def. satras: {ball} sets lie outside the unsafe set)"

@@ -139,10 +139,15 @@ class Pymunk2DWorld:
         self.contacts = ContactLog(self.n)
         self.agent_bodies: list[pymunk.Body] = []
         obstacle_bodies: list[pymunk.Body] = []
+        # Every body is added where it starts: chipmunk pairs up the overlapping
+        # bounding boxes at insertion and pools that memory for good, so n bodies
+        # added at one point would hold n^2/2 pairs (2.9 GB at n = 10000).
+        obstacle_start, _ = task.obstacles.state(0.0)
         for k in range(self.n):
             rho = float(task.body_radius[k])
             mass = 1.0
             body = pymunk.Body(mass, pymunk.moment_for_circle(mass, 0.0, rho))
+            body.position = tuple(map(float, task.start[k]))
             shape = pymunk.Circle(body, rho)
             shape.collision_type = AGENT
             shape.elasticity, shape.friction = 0.0, 0.0
@@ -151,6 +156,7 @@ class Pymunk2DWorld:
             self.agent_bodies.append(body)
         for j in range(self.m):
             body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+            body.position = tuple(map(float, obstacle_start[j]))
             shape = pymunk.Circle(body, float(task.obstacles.radius[j]))
             shape.collision_type = OBSTACLE
             shape.elasticity, shape.friction = 0.0, 0.0

@@ -54,3 +54,48 @@ def test_stt_at_n_1000_is_safe_and_on_time():
     assert s["collision_free"] and s["n_contact_pairs"] == 0
     assert s["all_reached_by_tc"] and s["success"]
     assert res.certificate["holds"], res.certificate
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_building_a_crowd_task_needs_memory_linear_in_n(dim):
+    """scenarios.make at n = 3000 (validation included) allocates a few MB: the
+    dense (n, n, d) pair checks it replaced took 412-549 MiB per call."""
+    import tracemalloc
+
+    from stt_env import scenarios
+
+    kw = {"layout": "disc", "swap": "pairs"} if dim == 2 else {"swap": "pairs"}
+    scenarios.make("random_swap", dim=dim, rng=0, n_agents=50, **kw)  # compiled code loaded
+    tracemalloc.start()
+    try:
+        task = scenarios.make("random_swap", dim=dim, rng=0, n_agents=3000, **kw)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert task.n_agents == 3000
+    assert peak < 30e6, f"{peak / 1e6:.0f} MB"
+
+
+def _resident_mb() -> float:
+    with open("/proc/self/statm") as f:
+        import os
+
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
+
+
+@pytest.mark.skipif(not __import__("os").path.exists("/proc/self/statm"), reason="needs /proc (Linux)")
+def test_the_2d_world_holds_no_pair_per_pair_of_bodies():
+    """n = 4000 pymunk bodies placed where they start and stepped once: a few MB
+    of native memory (added all at one point, chipmunk kept n^2/2 box pairs,
+    about 400 MB here)."""
+    from stt_env import scenarios
+    from stt_env.worlds import Pymunk2DWorld
+
+    task = scenarios.make("random_swap", dim=2, rng=0, n_agents=4000, layout="disc", swap="pairs")
+    before = _resident_mb()
+    world = Pymunk2DWorld(task)
+    op, ov = task.obstacles.state(0.0)
+    world.reset(task.start, op, ov)
+    world.move(task.start, np.zeros_like(task.start), op, ov, 0.02)
+    grown = _resident_mb() - before
+    assert grown < 100, f"{grown:.0f} MB"

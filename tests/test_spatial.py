@@ -130,3 +130,66 @@ def test_sense_defaults_to_no_comfort_and_handles_no_agents():
     empty = sense(layout, 0.0, np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0),
                   np.zeros(0), np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), 3.0)
     assert empty.obs.shape == (0, layout.size) and empty.clearance_aa.shape == (0,)
+
+
+@given(st.integers(0, 50), st.integers(0, 30), st.sampled_from([2, 3]), st.booleans(), st.integers(0, 2**31 - 1))
+def test_ball_overlaps_match_the_dense_check(n, m, dim, on_grid, seed):
+    """The grid's ball-overlap pairs are the dense (n, n) and (n, m) checks' pairs,
+    in the same (lexicographic) order, ties on the contact distance included
+    (integer centres and radii 0.5 put many pairs exactly at it)."""
+    from stt_env.spatial import ball_overlaps
+
+    rng = np.random.default_rng(seed)
+    a, b = rng.uniform(-4, 4, (n, dim)), rng.uniform(-4, 4, (m, dim))
+    ra, rb = rng.uniform(0.05, 0.9, n), rng.uniform(0.05, 0.9, m)
+    if on_grid:
+        a, b, ra, rb = np.round(a), np.round(b), np.full(n, 0.5), np.full(m, 0.5)
+    D = np.linalg.norm(a[:, None] - a[None], axis=-1)
+    k, l = np.nonzero(np.triu(D <= ra[:, None] + ra[None], 1))
+    got = ball_overlaps(a, ra)
+    assert got[0].tolist() == k.tolist() and got[1].tolist() == l.tolist()
+    k, j = np.nonzero(np.linalg.norm(a[:, None] - b[None], axis=-1) <= ra[:, None] + rb[None])
+    got = ball_overlaps(a, ra, b, rb)
+    assert got[0].tolist() == k.tolist() and got[1].tolist() == j.tolist()
+
+
+@given(st.integers(0, 60), st.sampled_from([2, 3]), st.floats(0.01, 1e4), st.booleans(), st.integers(0, 2**31 - 1))
+def test_nearest_distances_match_the_dense_ones(n, dim, spread, clustered, seed):
+    """Bitwise the second entry of each sorted dense distance row (the nearest
+    other point), for spread and for clustered clouds with a far outlier."""
+    from stt_env.spatial import nearest_distances
+
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(-spread, spread, (n, dim))
+    if clustered and n > 2:
+        pts[1:] *= 1e-3
+        pts[n // 2] = pts[0]   # a duplicate: distance 0
+    got = nearest_distances(pts)
+    if n < 2:
+        assert np.all(np.isinf(got))
+        return
+    expected = np.sort(np.linalg.norm(pts[:, None] - pts[None], axis=-1), axis=1)[:, 1]
+    assert got.tolist() == expected.tolist()
+
+
+@given(st.integers(1, 80), st.sampled_from([2, 3]), st.floats(0.05, 2.0), st.floats(1.0, 30.0),
+       st.integers(0, 2**31 - 1))
+def test_dart_board_keeps_what_one_query_per_dart_keeps(want, dim, min_sep, extent, seed):
+    """The compiled dart board keeps exactly the darts that querying the kept
+    points one dart at a time (neighbours_within) keeps, in batches, also when the
+    board must coarsen its cells (a wide box, few points)."""
+    from stt_env.spatial import DartBoard
+
+    rng = np.random.default_rng(seed)
+    board = DartBoard(want, dim, -extent / 2, extent / 2, min_sep)
+    kept = np.empty((0, dim))
+    for _ in range(3):
+        darts = rng.uniform(-extent / 2, extent / 2, (64, dim))
+        board.throw(darts)
+        for p in darts:
+            if kept.shape[0] == want:
+                break
+            if not kept.shape[0] or neighbours_within(p[None], kept, min_sep, min_sep)[0][1] == 0:
+                kept = np.vstack([kept, p])
+    assert board.count == kept.shape[0]
+    assert board.pts[: board.count].tolist() == kept.tolist()
