@@ -11,7 +11,7 @@ from .jitcache import guard as _guard
 
 # the jitted functions of these files call each other across files: an edit to any
 # of them must reach the cached code of all (stt_env/jitcache.py)
-_guard(_Path(__file__).with_name(name) for name in ("spatial.py", "sensing.py", "worlds.py"))
+_guard(_Path(__file__).with_name(name) for name in ("spatial.py", "sensing.py", "fused.py"))
 
 from . import nav2d_v0, nav3d_v0, scenarios  # noqa: E402
 

@@ -20,10 +20,11 @@ from pettingzoo import ParallelEnv
 from . import scenarios
 from . import validation as check
 from .dynamics import Disturbance, Dynamics, check_disturbance, check_dynamics
+from . import fused
 from .monitor import TRASMonitor
-from .sensing import ObsLayout, sense
-from .rewards import DEFAULT_COST_WEIGHTS, DEFAULT_REWARD_WEIGHTS, cost_terms, reward_terms
-from .worlds import make_world
+from .sensing import Geometry, ObsLayout, sense
+from .rewards import DEFAULT_COST_WEIGHTS, DEFAULT_REWARD_WEIGHTS
+from .worlds import PHYSICS, make_world, wall_arrays
 
 class Observations(dict):
     """The observation dict of ``reset`` and ``step``: ``{agent: row view}``, plus
@@ -58,6 +59,61 @@ def _drops_batch(name):
 for _name in ("__setitem__", "__delitem__", "__ior__", "update", "pop", "popitem", "setdefault", "clear"):
     setattr(Observations, _name, _drops_batch(_name))
 
+
+
+class StepInfos(dict):
+    """The infos of ``reset`` and ``step``: ``{agent: flat info dict}`` (keys
+    :data:`INFO_KEYS`, Python numbers), every agent's dict filled from the step's
+    matrix the first time the mapping is read (any method: ``[]``, ``get``,
+    ``items``, ``values``, iteration, ``==``, copies), so a loop that never reads
+    its infos builds none. The dicts are plain dicts; copies and pickles of the
+    mapping are plain dicts of them."""
+
+    __slots__ = ("_pending",)
+
+    def __init__(self, agents, out, live, t):
+        super().__init__((a, {}) for a in agents)
+        self._pending = (out, live, t)
+
+    def _fill(self) -> None:
+        out, live, t = self._pending
+        self._pending = None
+        for info, row in zip(dict.values(self), out[live, :fused.N_INFO].tolist()):
+            row[0] = row[0] != 0.0
+            row[1] = row[1] != 0.0
+            row[4] = row[4] != 0.0
+            row.append(t)
+            info.update(zip(INFO_KEYS, row))
+
+    def __reduce__(self):
+        if self._pending is not None:
+            self._fill()
+        return dict, (dict(dict.items(self)),)
+
+    def __repr__(self):
+        if self._pending is not None:
+            self._fill()
+        return dict.__repr__(self)
+
+
+def _filled_first(name):
+    method = getattr(dict, name)
+
+    def read(self, *args, **kwargs):
+        if self._pending is not None:
+            self._fill()
+        for other in args:   # == and | read the other operand at C level
+            if isinstance(other, StepInfos) and other._pending is not None:
+                other._fill()
+        return method(self, *args, **kwargs)
+
+    read.__name__ = name
+    return read
+
+
+for _name in ("__getitem__", "get", "items", "values", "__iter__", "__eq__", "__ne__", "copy",
+              "pop", "popitem", "setdefault", "update", "__or__", "__ror__", "__ior__"):
+    setattr(StepInfos, _name, _filled_first(_name))
 
 
 class _TaskSpecs(Sequence):
@@ -114,6 +170,9 @@ class NavEnv(ParallelEnv):
     At n = 1000 the per-agent dicts are ~40 % of a step; with ``"arrays"`` a step
     does no per-agent info work. The static task of each agent is
     ``env.unwrapped.task_spec(agent)``.
+    physics: the 2D world, ``"compiled"`` (circles stepped by :mod:`stt_env.fused`,
+    what pymunk computes for these bodies) or ``"pymunk"`` (pymunk itself); the 3D
+    point masses are always compiled.
     render_mode: ``None``, ``"human"`` or ``"rgb_array"``; render_size: (W, H) pixels.
 
     Every keyword is checked here (:mod:`stt_env.validation`): a bad value raises
@@ -133,7 +192,7 @@ class NavEnv(ParallelEnv):
                  obs_obstacles: int | None = None, reward_weights: dict | None = None,
                  comfort_distance: float = 0.5, cost_weights: dict | None = None,
                  safety_margin: float = 0.1, terminate_on_collision: bool = False,
-                 step_infos: str = "full",
+                 step_infos: str = "full", physics: str = "compiled",
                  render_mode: str | None = None, render_size: tuple[int, int] = (480, 480),
                  **scenario_kw):
         # Every keyword is checked where it enters (stt_env.validation): a bad value
@@ -156,7 +215,8 @@ class NavEnv(ParallelEnv):
         self.safety_margin = check.positive("safety_margin", safety_margin)
         self.terminate_on_collision = check.boolean("terminate_on_collision", terminate_on_collision)
         self.step_infos = check.choice("step_infos", step_infos, ("full", "arrays"))
-        self.step_arrays: dict[str, np.ndarray] = {}
+        self.physics = check.choice("physics", physics, PHYSICS)
+        self._step_out: np.ndarray | None = None
         self.render_mode = render_mode
         self.render_size = tuple(int(v) for v in check.array("render_size", render_size, (2,), 1, 8192))
         if max_cycles is not None:
@@ -220,7 +280,7 @@ class NavEnv(ParallelEnv):
         self.dynamics = Dynamics(n, d, order, self.dynamics_kind, rng=rng,
                                  length_scale=scale, **self.dynamics_params)
         self.disturbance = Disturbance(n, d, order, self.w_max, rng=rng)
-        self.world = make_world(task, reuse=getattr(self, "world", None))
+        self.world = make_world(task, reuse=getattr(self, "world", None), physics=self.physics)
         self.steps, self.t = 0, 0.0
         self.pos = task.start.copy()
         self.x2 = np.zeros((n, d))  # order 2: velocity state; order 1: last velocity
@@ -232,25 +292,77 @@ class NavEnv(ParallelEnv):
         self.alive = np.ones(n, dtype=bool)
         self.clipped_steps = np.zeros(n, dtype=np.int64)
         self.specs = _TaskSpecs(task, self.dt, self.known_bounds())
-        self._geom = self._sense()
-        self.monitor.observe_start(self.pos, self._geom)
+        self._prepare_fused(task)
+        self._geom0 = self._sense()
+        self._step_out = None
+        self.monitor.observe_start(self.pos, self._geom0)
         self._dist = np.linalg.norm(self.pos - task.target, axis=1)
         self._prev_pos = self.pos
         self.entered = self._dist <= task.target_radius
         self.overlays = {}
-        self.step_arrays = {}
-        obs = self._observe()
+        obs = self._observe(self._geom0.obs)
         if self.step_infos == "full":
             # the keys of every step (TorchRL builds its info spec from these): the
             # time-0 target flags and clearances, zeros for what only a step makes
-            zero, no = np.zeros(n), np.zeros(n, dtype=bool)
-            infos = self._full_infos(self.agents, slice(None), {
-                **{key: zero for key in _INFO_COLUMNS}, "collided": no, "action_clipped": no,
-                "in_target": self.entered, "clearance_agents": self._geom.clearance_aa,
-                "clearance_obstacles": self._geom.clearance_ao})
+            out = np.zeros((n, fused.N_COLUMNS))
+            out[:, fused.C_IN_TARGET] = self.entered
+            out[:, fused.C_CLEAR_AA] = self._geom0.clearance_aa
+            out[:, fused.C_CLEAR_AO] = self._geom0.clearance_ao
+            infos = self._full_infos(self.agents, slice(None), out)
         else:
             infos = {a: {} for a in self.agents}
         return obs, infos
+
+    def _prepare_fused(self, task) -> None:
+        """The arrays of the compiled step (:mod:`stt_env.fused`) for this episode."""
+        f64 = np.float64
+        self._target = np.ascontiguousarray(task.target, dtype=f64)
+        self._t_c = np.ascontiguousarray(task.t_c, dtype=f64)
+        self._social = np.ascontiguousarray(task.social, dtype=f64)
+        self._rho = np.ascontiguousarray(task.body_radius, dtype=f64)
+        self._target_radius = np.ascontiguousarray(task.target_radius, dtype=f64)
+        self._bound = np.ascontiguousarray(task.action_bound, dtype=f64)
+        self._obstacle_radius = np.ascontiguousarray(task.obstacles.radius, dtype=f64)
+        self._walls, self._lo, self._hi = wall_arrays(task, self._rho)
+        # the compiled worlds step inside the kernels; pymunk goes through world.move
+        self._world_kind = 0 if self.physics == "pymunk" and self.dim == 2 else (2 if self.dim == 2 else 3)
+        self._nominal = self.dynamics.nominal and self.w_max == 0.0 and self._world_kind
+        self._contacts = np.empty((4 * task.n_agents + 16, 3), dtype=np.int64)
+        if not task.obstacles.moving:   # the obstacles of every sub-step of advance
+            op, ov = task.obstacles.state(0.0)
+            self._static_obstacles = (np.repeat(op[None], self.substeps, axis=0),
+                                      np.repeat(ov[None], self.substeps, axis=0))
+        params = np.zeros(fused.N_PARAMS)
+        params[fused.P_DT] = self.dt
+        params[fused.P_SENSING] = task.sensing_range
+        params[fused.P_CONTACT_RANGE] = 2.0 * float(self._rho.max()) + float(self.comfort_distance)
+        params[fused.P_COMFORT] = self.comfort_distance
+        params[fused.P_MARGIN] = self.safety_margin
+        params[fused.P_W_REWARD:fused.P_W_REWARD + 9] = list(self.reward_weights.values())
+        params[fused.P_W_COST:fused.P_W_COST + 3] = list(self.cost_weights.values())
+        self._params = params
+
+    @property
+    def step_arrays(self) -> dict[str, np.ndarray]:
+        """Every per-agent quantity of the last step, ``(n,)`` arrays over
+        ``possible_agents`` keyed by :data:`INFO_KEYS` but ``t`` (``{}`` before the
+        first step of an episode): views of one matrix, built when read."""
+        out = self._step_out
+        if out is None:
+            return {}
+        arrays = {key: out[:, c] for c, key in enumerate(_INFO_COLUMNS)}
+        for key in ("collided", "in_target", "action_clipped"):
+            arrays[key] = arrays[key] != 0.0
+        return arrays
+
+    @property
+    def _geom(self) -> Geometry:
+        """The geometry of the current instant (:class:`stt_env.sensing.Geometry`)."""
+        out = self._step_out
+        if out is None:
+            return self._geom0
+        return Geometry(out[:, fused.C_CLEAR_AA], out[:, fused.C_CLEAR_AO], self._obs_array,
+                        out[:, fused.C_DISCOMFORT], out[:, fused.C_OBSTACLE_DISCOMFORT])
 
     def task_spec(self, agent: str) -> dict:
         """The static task of ``agent`` in this episode (fixed at ``reset``): index,
@@ -277,121 +389,175 @@ class NavEnv(ParallelEnv):
                 "f_max": f_norm if randomized else 0.0,
                 "w_max": self.w_max}
 
-    def _action_array(self, actions: dict) -> tuple[np.ndarray, np.ndarray]:
+    def _action_array(self, actions) -> tuple[np.ndarray, np.ndarray]:
         """Stack, check and clip the actions; raises before any state changes.
 
-        Keys must be live agents: an action for an unknown name or for an agent
-        whose episode ended is refused (a silently ignored action usually means
-        the caller's agent list is out of step with the env's)."""
-        if not isinstance(actions, dict):
-            raise check.KeywordTypeError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
-        if not self._live.issuperset(actions):
-            for a in actions:
-                if a not in self._live:
-                    why = ("its episode ended" if a in self._index else
-                           f"not an agent of this env; possible agents: {self.possible_agents[0]} .. "
-                           f"{self.possible_agents[-1]}")
-                    raise ValueError(f"action for {a!r}, which is not alive ({why}); "
-                                     f"env state left unchanged")
-        try:
-            live = np.asarray([actions[a] for a in self.agents], dtype=np.float64)
-        except KeyError as err:
-            raise ValueError(f"no action for live agent {err.args[0]}") from None
-        except ValueError as err:  # ragged shapes
-            raise ValueError(f"actions must all have shape ({self.dim},): {err}") from None
-        if live.shape != (len(self.agents), self.dim):
-            raise ValueError(f"actions must have shape ({self.dim},) per agent, got {live.shape[1:]}")
-        if not np.isfinite(live).all():
-            bad = self.agents[int(np.nonzero(~np.isfinite(live).all(axis=1))[0][0])]
-            raise ValueError(f"action of {bad} is not finite: {actions[bad]} (env state left unchanged)")
-        if len(self.agents) == len(self.possible_agents):
-            u = live
+        ``actions``: a dict ``{agent: (dim,)}`` over the live agents, or an array
+        ``(n_possible_agents, dim)`` in ``possible_agents`` order (the rows of
+        agents whose episode ended are ignored). Keys must be live agents: an
+        action for an unknown name or for an agent whose episode ended is refused
+        (a silently ignored action usually means the caller's agent list is out of
+        step with the env's)."""
+        n, d = len(self.possible_agents), self.dim
+        all_alive = len(self.agents) == n
+        if isinstance(actions, np.ndarray):
+            if actions.dtype.kind not in "fiub":
+                raise check.KeywordTypeError(f"an action array must hold real numbers, got dtype {actions.dtype}; "
+                                             f"env state left unchanged")
+            if actions.shape != (n, d):
+                raise ValueError(f"an action array must have shape (n_agents, dim) = ({n}, {d}) in "
+                                 f"possible_agents order, got {actions.shape}; env state left unchanged")
+            u = np.array(actions, dtype=np.float64)   # a copy: dead rows are zeroed below
+            if not all_alive:
+                u[~self.alive] = 0.0
+        elif isinstance(actions, dict):
+            if not self._live.issuperset(actions):
+                for a in actions:
+                    if a not in self._live:
+                        why = ("its episode ended" if a in self._index else
+                               f"not an agent of this env; possible agents: {self.possible_agents[0]} .. "
+                               f"{self.possible_agents[-1]}")
+                        raise ValueError(f"action for {a!r}, which is not alive ({why}); "
+                                         f"env state left unchanged")
+            try:
+                live = np.asarray([actions[a] for a in self.agents], dtype=np.float64)
+            except KeyError as err:
+                raise ValueError(f"no action for live agent {err.args[0]}") from None
+            except ValueError as err:  # ragged shapes
+                raise ValueError(f"actions must all have shape ({d},): {err}") from None
+            if live.shape != (len(self.agents), d):
+                raise ValueError(f"actions must have shape ({d},) per agent, got {live.shape[1:]}")
+            if all_alive:
+                u = live
+            else:
+                u = np.zeros((n, d))
+                u[[self._index[a] for a in self.agents]] = live
         else:
-            u = np.zeros((len(self.possible_agents), self.dim))
-            u[[self._index[a] for a in self.agents]] = live
-        clipped = ((u < self._action_low) | (u > self._action_high)).any(axis=1)
-        return np.clip(u, self._action_low, self._action_high), clipped
+            raise check.KeywordTypeError(f"actions must be a dict {{agent: action}} or an array "
+                                         f"({n}, {d}) in possible_agents order, got {type(actions).__name__}")
+        out, clipped = np.empty((n, d)), np.zeros(n, dtype=np.bool_)
+        bad = fused.clip_actions(u, self._bound, out, clipped)
+        if bad >= 0:
+            agent = self.possible_agents[bad]
+            given = actions[agent] if isinstance(actions, dict) else actions[bad]
+            raise ValueError(f"action of {agent} is not finite: {given} (env state left unchanged)")
+        return out, clipped
 
-    def step(self, actions: dict):
+    def step(self, actions):
+        """One env step. ``actions``: ``{agent: action}`` over the live agents, or an
+        array ``(n_agents, dim)`` in ``possible_agents`` order."""
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset()")
         u, clipped = self._action_array(actions)
         task = self.task
         self.clipped_steps += clipped  # (dead agents' rows of u are zero: _action_array)
         h = self.dt / self.substeps
-        self.world.contacts.clear()
-        for s in range(self.substeps):
-            t0 = self.t + s * h
-            if task.order == 1:
-                vel = self.dynamics.input_rate(self.pos, u)
+        contacts = self.world.contacts
+        contacts.clear()
+        collided = np.zeros(len(self.possible_agents), dtype=np.bool_)
+        count = 0
+        if self._nominal:   # the whole physics in one compiled call
+            if task.obstacles.moving:
+                states = [task.obstacles.state(self.t + s * h) for s in range(self.substeps)]
+                op, ov = np.stack([p for p, _ in states]), np.stack([v for _, v in states])
             else:
-                xbar = np.concatenate([self.pos, self.x2], axis=1)
-                self.x2 = self.x2 + h * self.dynamics.input_rate(xbar, u)
-                vel = self.x2
-            if self.w_max > 0.0:
-                w = self.disturbance(t0)
-                if task.order == 2:
-                    self.x2 += h * w[:, 1]
-                vel = vel + w[:, 0]
+                op, ov = self._static_obstacles
+            self.pos, self.x2, self._contacts, count = fused.advance(
+                self._world_kind, u, task.order, self.substeps, h, self.pos, self.x2, self.alive, op, ov,
+                self._rho, self._obstacle_radius, self._walls, self.world_wall_radius, self._lo, self._hi,
+                collided, self._contacts, 0)
+        else:
+            for s in range(self.substeps):
+                t0 = self.t + s * h
+                if task.order == 1:
+                    vel = self.dynamics.input_rate(self.pos, u)
+                else:
+                    xbar = np.concatenate([self.pos, self.x2], axis=1)
+                    self.x2 = self.x2 + h * self.dynamics.input_rate(xbar, u)
+                    vel = self.x2
+                if self.w_max > 0.0:
+                    w = self.disturbance(t0)
+                    if task.order == 2:
+                        self.x2 += h * w[:, 1]
+                    vel = vel + w[:, 0]
+                if not self.alive.all():
+                    vel[~self.alive] = 0.0
+                op, ov = task.obstacles.state(t0)
+                if self._world_kind:
+                    self.pos, moved, self._contacts, count = fused.move(
+                        self._world_kind, self.pos, np.ascontiguousarray(vel), op, ov, h, self._rho,
+                        self._obstacle_radius, self._walls, self.world_wall_radius, self._lo, self._hi,
+                        collided, self._contacts, count)
+                else:
+                    self.pos, moved = self.world.move(self.pos, vel, op, ov, h)
+                # Contacts change velocities in the 2D world: carry that into x2.
+                self.x2 = moved if task.order == 1 else self.x2 + (moved - vel)
             if not self.alive.all():
-                vel[~self.alive] = 0.0
-            op, ov = task.obstacles.state(t0)
-            self.pos, moved = self.world.move(self.pos, vel, op, ov, h)
-            # Contacts change velocities in the 2D world: carry that into x2.
-            self.x2 = moved if task.order == 1 else self.x2 + (moved - vel)
-        if not self.alive.all():
-            # A terminated body is stopped: zero velocity state, whatever the
-            # disturbance (without this, order 2 kept drifting x2 under w2).
-            self.x2[~self.alive] = 0.0
+                # A terminated body is stopped: zero velocity state, whatever the
+                # disturbance (without this, order 2 kept drifting x2 under w2).
+                self.x2[~self.alive] = 0.0
+        if count:
+            contacts.add(self._contacts[:count])
+        if not self._world_kind:
+            collided = contacts.agents_in_contact()
         self.steps += 1
         self.t = self.steps * self.dt  # no accumulated rounding
         self.obstacle_pos, self.obstacle_vel = task.obstacles.state(self.t)
-        self._geom = self._sense()
-        per_agent = self.monitor.record(self.t, self.pos, self._geom, self.world.contacts)
-        costs = self._costs(per_agent)
-        rewards_arr, terms = self._rewards(per_agent)
-        obs = self._observe()
+        n = len(self.possible_agents)
+        self._obs_array = obs_arr = np.empty((n, self.obs_layout.size), dtype=np.float32)
+        self._step_out = out = np.empty((n, fused.N_COLUMNS))
+        monitor = self.monitor
+        self._params[fused.P_T] = self.t
+        layout = self.obs_layout
+        touched = fused.post_step(
+            self._params, layout.n_neighbors, layout.n_obstacles, layout.token_size, self.pos, self.x2,
+            self._prev_pos, self._dist, self.entered, self._target, self._t_c, self._social, self._rho,
+            self._target_radius, self.obstacle_pos, self.obstacle_vel, self._obstacle_radius, collided,
+            clipped, obs_arr, out, monitor.last_outside, monitor.ever_outside_after_tc,
+            monitor.min_clearance_aa, monitor.min_clearance_ao, monitor.contact_steps)
+        monitor.steps += 1
+        monitor.t = self.t
+        if touched:
+            monitor.note_contacts(self.t, contacts)
+        self._dist, self._prev_pos = out[:, fused.C_DIST], self.pos
+        obs = self._observe(obs_arr)
 
         truncate = self.steps >= self.max_cycles
-        collided = per_agent["collided"]
-        done_now = collided & self.alive if self.terminate_on_collision else np.zeros_like(collided)
         agents = self.agents
-        if len(agents) == len(self.possible_agents):   # all alive: rows in agent order
-            live = slice(None)
+        all_alive = len(agents) == n
+        live = slice(None) if all_alive else [self._index[a] for a in agents]
+        rewards = dict(zip(agents, out[live, fused.C_REWARD_SUM].tolist()))
+        if self.terminate_on_collision and touched:
+            done_now = collided & self.alive
+            dones = done_now[live].tolist()
         else:
-            live = [self._index[a] for a in agents]
-        # every per-agent quantity of this step, (n,) arrays over possible_agents
-        self.step_arrays = arrays = {
-            "collided": collided, "in_target": per_agent["in_target"],
-            "clearance_agents": self._geom.clearance_aa,
-            "clearance_obstacles": self._geom.clearance_ao, "action_clipped": clipped,
-            **{f"reward_{name}": value for name, value in terms.items()}, **costs}
-        rewards = dict(zip(agents, rewards_arr[live].tolist()))
-        dones = done_now[live].tolist()
+            done_now, dones = None, [False] * len(agents)
         terminations = dict(zip(agents, dones))
         truncations = dict.fromkeys(agents, truncate)
         if self.step_infos == "full":
-            infos = self._full_infos(agents, live, arrays)
+            infos = self._full_infos(agents, live, out)
         else:
             infos = {a: {} for a in agents}
-        self.alive &= ~done_now
         if truncate:
             self.agents = []
-        elif any(dones):
-            self.agents = [a for a, done in zip(agents, dones) if not done]
-        self._live = set(self.agents)
+            self._live = set()
+        if done_now is not None and done_now.any():
+            self.alive &= ~done_now
+            if not truncate:
+                self.agents = [a for a, done in zip(agents, dones) if not done]
+                self._live = set(self.agents)
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terminations, truncations, infos
 
-    def _full_infos(self, agents, live, arrays) -> dict:
+    world_wall_radius = 0.01   # the 2D arena's wall segments (worlds.Compiled2DWorld.WALL_RADIUS)
+
+    def _full_infos(self, agents, live, out) -> dict:
         """Flat per-agent info dicts (keys :data:`INFO_KEYS`, Python numbers only, so
-        that TorchRL and RLlib turn them into fixed-shape tensors): columns become
-        Python lists once, then one dict per agent (still the largest per-agent cost
-        of a step, see ``step_infos``)."""
-        cols = [np.asarray(arrays[key])[live].tolist() for key in _INFO_COLUMNS]
-        cols.append([self.t] * len(agents))
-        return {a: dict(zip(INFO_KEYS, row)) for a, row in zip(agents, zip(*cols))}
+        that TorchRL and RLlib turn them into fixed-shape tensors), from the step's
+        matrix (:mod:`stt_env.fused` columns), filled when first read
+        (:class:`StepInfos`)."""
+        return StepInfos(agents, out, live, self.t)
 
     def _sense(self):
         task = self.task
@@ -399,31 +565,10 @@ class NavEnv(ParallelEnv):
                      task.body_radius, self.obstacle_pos, self.obstacle_vel, task.obstacles.radius,
                      task.sensing_range, self.comfort_distance)
 
-    def _observe(self) -> Observations:
-        arr = self._geom.obs
+    def _observe(self, arr: np.ndarray) -> Observations:
         if len(self.agents) == arr.shape[0]:
             return Observations(zip(self.agents, arr), arr)  # row views, in agent order
         return Observations({a: arr[self._index[a]] for a in self.agents})
-
-    def _costs(self, per_agent) -> dict[str, np.ndarray]:
-        """The safe-RL cost of this step (:func:`stt_env.rewards.cost_terms`)."""
-        clearance = np.minimum(self._geom.clearance_aa, self._geom.clearance_ao)
-        return cost_terms(self.cost_weights, self.t, self.task.t_c, per_agent["in_target"],
-                          per_agent["collided"], clearance, self.safety_margin)
-
-    def _rewards(self, per_agent) -> tuple[np.ndarray, dict]:
-        """The reward of this step (:func:`stt_env.rewards.reward_terms`); keeps the
-        episode state the terms need (entered, last distance, last position)."""
-        dist = per_agent["dist_to_target"]
-        inside = per_agent["in_target"]
-        first_entry = inside & ~self.entered
-        self.entered |= inside
-        terms = reward_terms(self.reward_weights, self.dt, self.t, self.task.t_c, self.task.social,
-                             self._dist, dist, inside, first_entry, per_agent["collided"],
-                             self._geom.discomfort, self._geom.obstacle_discomfort,
-                             np.linalg.norm(self.pos - self._prev_pos, axis=1))
-        self._dist, self._prev_pos = dist, self.pos
-        return sum(terms.values()), terms
 
     def state(self) -> np.ndarray:
         task = self.task

@@ -61,15 +61,21 @@ class TRASMonitor:
         collided = contacts.agents_in_contact()
         if collided.any():
             self.contact_steps += collided
-            self.first_contact_time = min(self.first_contact_time, t)
-            self.contact_pairs.update(("agent", i, j) for i, j in contacts.agent_agent)
-            self.contact_pairs.update(("obstacle", i, j) for i, j in contacts.agent_obstacle)
-            self.contact_pairs.update(("wall", i, -1) for i in contacts.agent_wall)
+            self.note_contacts(t, contacts)
         self.last_outside[~inside] = t
         # Small tolerance: the step grid may put t a rounding error below t_c.
         self.ever_outside_after_tc |= (~inside) & (t >= self.t_c - 1e-9)
         self._clearances(geom)
         return {"collided": collided, "in_target": inside, "dist_to_target": dist}
+
+    def note_contacts(self, t: float, contacts) -> None:
+        """The contacts of a step at time ``t`` (a ``worlds.ContactLog``): the first
+        contact time and the distinct pairs (the per-agent counts are the caller's:
+        :meth:`record`, or the env's compiled step)."""
+        self.first_contact_time = min(self.first_contact_time, t)
+        self.contact_pairs.update(("agent", i, j) for i, j in contacts.agent_agent)
+        self.contact_pairs.update(("obstacle", i, j) for i, j in contacts.agent_obstacle)
+        self.contact_pairs.update(("wall", i, -1) for i in contacts.agent_wall)
 
     def summary(self) -> dict:
         reach = np.where(np.isfinite(self.last_outside), self.last_outside + self.dt, 0.0)

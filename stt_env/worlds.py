@@ -17,14 +17,13 @@ the interface the env drives (docs/architecture.md: adding a world).
 
 from __future__ import annotations
 
-import math
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 import pymunk
 import pymunk.batch as batch
-from numba import njit
 
+from .fused import _separate_sweeps, move
 from .spatial import pairs_within
 from .task import Task
 
@@ -52,48 +51,6 @@ class World(Protocol):
              obstacle_vel: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]: ...
 
 
-@njit(cache=True)
-def _separate_sweeps(pos, obstacle_pos, pi, pj, contact, agent_pair, lo, hi, clip, sweeps, tol):
-    """Gauss-Seidel position projection of :meth:`Pymunk2DWorld._separate`, in
-    place: per sweep every pair ``(pi[k], pj[k])`` (an agent pair if
-    ``agent_pair[k]``, else agent ``pi[k]`` and obstacle ``pj[k]``) is pushed
-    apart to ``contact[k]``, then positions are clipped to ``[lo, hi]`` if
-    ``clip``; stops when no correction exceeds ``tol``."""
-    for _ in range(sweeps):
-        worst = 0.0
-        for k in range(pi.shape[0]):
-            i, j = pi[k], pj[k]
-            if agent_pair[k]:
-                dx, dy = pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1]
-            else:
-                dx, dy = pos[i, 0] - obstacle_pos[j, 0], pos[i, 1] - obstacle_pos[j, 1]
-            dist = math.hypot(dx, dy)
-            overlap = contact[k] - dist
-            if overlap <= tol:
-                continue
-            if dist > 1e-12:
-                nx, ny = dx / dist, dy / dist
-            else:
-                nx, ny = 1.0, 0.0
-            if agent_pair[k]:
-                pos[i, 0] += 0.5 * overlap * nx
-                pos[i, 1] += 0.5 * overlap * ny
-                pos[j, 0] -= 0.5 * overlap * nx
-                pos[j, 1] -= 0.5 * overlap * ny
-            else:
-                pos[i, 0] += overlap * nx
-                pos[i, 1] += overlap * ny
-            worst = max(worst, overlap)
-        if clip:
-            for i in range(pos.shape[0]):
-                for a in range(2):
-                    v = min(max(pos[i, a], lo[i, a]), hi[i, a])
-                    worst = max(worst, abs(v - pos[i, a]))
-                    pos[i, a] = v
-        if worst <= tol:
-            return
-
-
 class ContactLog:
     """Contacts seen during one env step (over all its physics sub-steps)."""
 
@@ -105,6 +62,17 @@ class ContactLog:
         self.agent_agent: set[tuple[int, int]] = set()
         self.agent_obstacle: set[tuple[int, int]] = set()
         self.agent_wall: set[int] = set()
+
+    def add(self, rows: np.ndarray) -> None:
+        """Record contact rows ``(kind, i, j)`` of :mod:`stt_env.fused` (kind 0: agents
+        i < j, 1: agent i on obstacle j, 2: agent i on a wall)."""
+        for kind, i, j in rows.tolist():
+            if kind == 0:
+                self.agent_agent.add((i, j))
+            elif kind == 1:
+                self.agent_obstacle.add((i, j))
+            else:
+                self.agent_wall.add(i)
 
     def agents_in_contact(self) -> np.ndarray:
         hit = np.zeros(self.n, dtype=bool)
@@ -359,6 +327,64 @@ class PointMass3DWorld:
         return new, (new - pos) / dt
 
 
+class Compiled2DWorld:
+    """The 2D world compiled (:func:`stt_env.fused.move_2d`): what
+    :class:`Pymunk2DWorld` computes for velocity-commanded circles, without
+    pymunk. Bodies move to ``p + (v + 0) h`` (chipmunk's position update), the
+    contacts are chipmunk's tests (bounding boxes, then circle-circle
+    ``d^2 < (r_1 + r_2)^2`` and circle-segment for the walls) and are resolved by
+    the same position projection (:func:`_separate_sweeps`). Bit-identical to
+    pymunk in every compared episode (docs/decisions.md, tests/test_fused.py)
+    but where chipmunk's own solver would act: a body penetrating deeper than
+    its collision slop (0.1 m) in one sub-step gets a bias velocity there."""
+
+    dim = 2
+    WALL_RADIUS = 0.01   # the arena's wall segments (as Pymunk2DWorld builds them)
+
+    def __init__(self, task: Task):
+        self._task = task
+        self.n, self.m = task.n_agents, task.obstacles.m
+        self.contacts = ContactLog(self.n)
+        self.body_radius = np.ascontiguousarray(task.body_radius, dtype=np.float64)
+        self.obstacle_radius = np.ascontiguousarray(task.obstacles.radius, dtype=np.float64)
+        self.walls, self.lo, self.hi = wall_arrays(task, self.body_radius)
+        self.buffer = np.empty((4 * self.n + 16, 3), dtype=np.int64)
+
+    def reset(self, pos, obstacle_pos, obstacle_vel) -> None:
+        pass
+
+    def move(self, pos, vel, obstacle_pos, obstacle_vel, dt: float):
+        collided = np.zeros(self.n, dtype=np.bool_)
+        new, moved, self.buffer, count = move(
+            2, np.ascontiguousarray(pos, dtype=np.float64), np.ascontiguousarray(vel, dtype=np.float64),
+            np.ascontiguousarray(obstacle_pos, dtype=np.float64),
+            np.ascontiguousarray(obstacle_vel, dtype=np.float64), float(dt), self.body_radius,
+            self.obstacle_radius, self.walls, self.WALL_RADIUS, self.lo, self.hi, collided, self.buffer, 0)
+        self.contacts.add(self.buffer[:count])
+        return new, moved
+
+
+def wall_arrays(task: Task, body_radius: np.ndarray):
+    """The arena's wall segments ``(k, 4)`` (none without walls) and the box
+    ``lo``, ``hi`` ``(n, dim)`` that agent centres stay in (2D: the four sides of
+    ``task.bounds``, corner to corner, as :class:`Pymunk2DWorld` builds them)."""
+    n, d = task.n_agents, task.dim
+    if not task.walls:
+        return np.zeros((0, 4)), np.zeros((n, d)), np.zeros((n, d))
+    bounds = np.asarray(task.bounds, np.float64)
+    lo = np.ascontiguousarray(bounds[0] + body_radius[:, None])
+    hi = np.ascontiguousarray(bounds[1] - body_radius[:, None])
+    if d != 2:
+        return np.zeros((1, 4)), lo, hi   # one row: "has walls" (3D clips on the box)
+    (x0, y0), (x1, y1) = task.bounds
+    corners = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
+    segments = [(*a, *b) for a, b in zip(corners, corners[1:] + corners[:1])]
+    return np.asarray(segments, dtype=np.float64), lo, hi
+
+
+PHYSICS = ("compiled", "pymunk")
+
+
 def _same_geometry(a: Task, b: Task) -> bool:
     """Whether two tasks build the same bodies (so one world serves both)."""
     def same(x, y):
@@ -369,8 +395,10 @@ def _same_geometry(a: Task, b: Task) -> bool:
             and bool(a.walls) == bool(b.walls) and same(a.bounds if a.walls else None, b.bounds if b.walls else None))
 
 
-def make_world(task: Task, reuse=None):
-    """The physics backend of a task: pymunk in 2D, point masses otherwise.
+def make_world(task: Task, reuse=None, physics: str = "compiled"):
+    """The physics backend of a task: in 2D the compiled circles
+    (:class:`Compiled2DWorld`) or, with ``physics="pymunk"``, pymunk itself
+    (:class:`Pymunk2DWorld`); point masses otherwise.
 
     ``reuse``: the previous episode's world, returned (for the new task) when
     the task has the same bodies (agent and obstacle radii, walls). Every
@@ -379,9 +407,9 @@ def make_world(task: Task, reuse=None):
     benchmarks/soak.py): a long run of short episodes grew without bound. A
     reused world is exact: world.reset and every move rewrite all positions
     and velocities, and nothing else persists between sub-steps."""
-    if reuse is not None and isinstance(reuse, (Pymunk2DWorld, PointMass3DWorld)) \
-            and _same_geometry(reuse._task, task):
+    kind = (Pymunk2DWorld if physics == "pymunk" else Compiled2DWorld) if task.dim == 2 else PointMass3DWorld
+    if type(reuse) is kind and _same_geometry(reuse._task, task):
         reuse._task = task
         reuse.contacts.clear()
         return reuse
-    return Pymunk2DWorld(task) if task.dim == 2 else PointMass3DWorld(task)
+    return kind(task)

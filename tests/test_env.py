@@ -106,7 +106,7 @@ def test_2d_walls_stay_put_and_every_body_has_its_batch_record():
     memory followed (a CI run failed on garbage obstacle positions)."""
     from pymunk import batch
 
-    env = nav2d_v0.parallel_env(scenario="arena", dynamics="randomized", disturbance=0.3)
+    env = nav2d_v0.parallel_env(scenario="arena", dynamics="randomized", disturbance=0.3, physics="pymunk")
     env.reset(seed=3)
     world = env.unwrapped.world
     probe = batch.Buffer()
@@ -672,11 +672,13 @@ def test_default_horizon_follows_each_drawn_task():
 
 
 def test_both_physics_backends_implement_the_world_interface():
-    """stt_env.worlds.World: the 2D pymunk world and the 3D point masses give the env
-    the same interface, and move returns (positions, velocities) of shape (n, d)."""
-    from stt_env.worlds import PointMass3DWorld, Pymunk2DWorld, World
-    for make, cls in ((nav2d_v0, Pymunk2DWorld), (nav3d_v0, PointMass3DWorld)):
-        env = make.parallel_env(scenario="random_swap", n_agents=3)
+    """stt_env.worlds.World: the 2D worlds (compiled, pymunk) and the 3D point masses
+    give the env the same interface, and move returns (positions, velocities) of
+    shape (n, d)."""
+    from stt_env.worlds import Compiled2DWorld, PointMass3DWorld, Pymunk2DWorld, World
+    for make, cls, physics in ((nav2d_v0, Compiled2DWorld, "compiled"), (nav2d_v0, Pymunk2DWorld, "pymunk"),
+                               (nav3d_v0, PointMass3DWorld, "compiled")):
+        env = make.parallel_env(scenario="random_swap", n_agents=3, physics=physics)
         env.reset(seed=0)
         world = env.unwrapped.world
         assert isinstance(world, cls) and isinstance(world, World)

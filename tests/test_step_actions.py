@@ -69,7 +69,8 @@ def test_action_for_an_agent_whose_episode_ended_is_refused_and_state_unchanged(
 def test_actions_must_be_a_dict():
     env = nav2d_v0.parallel_env(scenario="swap_circle", n_agents=2)
     env.reset(seed=0)
-    with pytest.raises(TypeError, match=r"actions must be a dict \{agent: action\}, got list$"):
+    with pytest.raises(TypeError, match=r"actions must be a dict \{agent: action\} or an array \(2, 2\) "
+                                         r"in possible_agents order, got list$"):
         env.step([np.zeros(2), np.zeros(2)])
 
 
