@@ -532,3 +532,47 @@ def post_step(params, K, M, token, pos, x2, prev_pos, prev_dist, entered, target
         out[i, C_DISCOMFORT] = disc[i]
         out[i, C_OBSTACLE_DISCOMFORT] = odisc[i]
     return any_contact
+
+
+@njit(cache=True)
+def batch_step(world, u, bound, order, substeps, h, steps, params, K, M, token, pos, x2, prev_pos, prev_dist,
+               entered, alive, target, t_c, social, rho, target_radius, obstacle_sub, obstacle_vel_sub,
+               obstacle_pos, obstacle_vel, obstacle_radius, walls, wall_radius, lo, hi, clipped_steps, obs,
+               out, last_outside, ever_outside, min_aa, min_ao, contact_steps, buf):
+    """One step of E envs of one scenario family (``(E, n, ...)`` arrays, static
+    obstacles): every env's actions are checked first (returns ``e * n + i`` of
+    the first non-finite action, state untouched, or -1), then each env runs
+    :func:`advance` and :func:`post_step` as the single env does."""
+    E, n, d = u.shape
+    uc = np.empty_like(u)
+    clipped = np.zeros((E, n), dtype=np.bool_)
+    for e in range(E):
+        bad = clip_actions(u[e], bound[e], uc[e], clipped[e])
+        if bad >= 0:
+            return e * n + bad
+    collided = np.zeros(n, dtype=np.bool_)
+    for e in range(E):
+        for i in range(n):
+            if not alive[e, i]:
+                for a in range(d):
+                    uc[e, i, a] = 0.0
+                clipped[e, i] = False
+            clipped_steps[e, i] += clipped[e, i]
+            collided[i] = False
+        new_pos, new_x2, buf, _ = advance(world, uc[e], order, substeps, h, pos[e], x2[e], alive[e],
+                                          obstacle_sub[e], obstacle_vel_sub[e], rho[e], obstacle_radius[e],
+                                          walls, wall_radius, lo[e], hi[e], collided, buf, 0)
+        for i in range(n):
+            for a in range(d):
+                prev_pos[e, i, a] = pos[e, i, a]
+                pos[e, i, a] = new_pos[i, a]
+                x2[e, i, a] = new_x2[i, a]
+        steps[e] += 1
+        params[e, P_T] = steps[e] * params[e, P_DT]
+        post_step(params[e], K, M, token, pos[e], x2[e], prev_pos[e], prev_dist[e], entered[e], target[e],
+                  t_c[e], social[e], rho[e], target_radius[e], obstacle_pos[e], obstacle_vel[e],
+                  obstacle_radius[e], collided, clipped[e], obs[e], out[e], last_outside[e], ever_outside[e],
+                  min_aa[e], min_ao[e], contact_steps[e])
+        for i in range(n):
+            prev_dist[e, i] = out[e, i, C_DIST]
+    return -1

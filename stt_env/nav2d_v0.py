@@ -36,7 +36,7 @@ from .env import NavEnv
 
 
 class raw_env(NavEnv):  # noqa: N801 - PettingZoo's naming convention
-    """The 2D ParallelEnv (agents are pymunk circles)."""
+    """The 2D ParallelEnv (agents are circles; see ``physics``)."""
 
     def __init__(self, scenario: str = "swap_circle", **kwargs):
         super().__init__(scenario, dim=2, **kwargs)
@@ -51,3 +51,13 @@ def env(**kwargs):
     return parallel_to_aec(parallel_env(**kwargs))
 
 
+
+
+def vector_env(num_envs: int, scenario: str = "swap_circle", **kwargs):
+    """``num_envs`` envs of this world stepped in one compiled call
+    (:class:`stt_env.batched.BatchedNavEnv`: arrays ``(num_envs, n, ...)``, Gymnasium's
+    vector conventions; copy e is bit-identical to ``parallel_env(**kwargs)`` reset
+    with seed + e)."""
+    from .batched import BatchedNavEnv
+
+    return BatchedNavEnv(num_envs, 2, scenario=scenario, **kwargs)

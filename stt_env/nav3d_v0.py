@@ -52,3 +52,13 @@ def env(**kwargs):
     return parallel_to_aec(parallel_env(**kwargs))
 
 
+
+
+def vector_env(num_envs: int, scenario: str = "swap_cube", **kwargs):
+    """``num_envs`` envs of this world stepped in one compiled call
+    (:class:`stt_env.batched.BatchedNavEnv`: arrays ``(num_envs, n, ...)``, Gymnasium's
+    vector conventions; copy e is bit-identical to ``parallel_env(**kwargs)`` reset
+    with seed + e)."""
+    from .batched import BatchedNavEnv
+
+    return BatchedNavEnv(num_envs, 3, scenario=scenario, **kwargs)
