@@ -110,8 +110,12 @@ class BatchedNavEnv:
         infos = {"in_target": self.entered.copy()}
         return self.obs.copy(), infos
 
-    def step(self, actions):
-        """Step every env with ``actions (E, n, dim)``; see the module docstring."""
+    def step(self, actions, envs=None):
+        """Step every env with ``actions (E, n, dim)``; see the module docstring.
+        ``envs``: an optional ``(E,)`` bool mask of the envs to step (an adapter
+        that holds actions for several steps stops the envs whose episode ended);
+        the others keep their state, and their rows of the returned arrays are
+        their last observations and zeros."""
         if not self._ready:
             raise RuntimeError("call reset() before step()")
         E, n, d = self.num_envs, self.n_agents, self.dim
@@ -122,8 +126,11 @@ class BatchedNavEnv:
         u = np.ascontiguousarray(u, dtype=np.float64)
         env = self.envs[0]
         layout = self.obs_layout
-        obs = np.empty_like(self.obs)
-        out = np.empty((E, n, fused.N_COLUMNS))
+        active = np.ones(E, bool) if envs is None else np.asarray(envs, bool)
+        if active.shape != (E,):
+            raise ValueError(f"envs must be a bool mask of shape ({E},), got {active.shape}")
+        obs = self.obs.copy()
+        out = np.zeros((E, n, fused.N_COLUMNS))
         bad = fused.batch_step(
             env._world_kind, u, self.bound, env.task.order, env.substeps, env.dt / env.substeps, self.steps,
             self.params, layout.n_neighbors, layout.n_obstacles, layout.token_size, self.pos, self.x2,
@@ -131,7 +138,7 @@ class BatchedNavEnv:
             self.rho, self.target_radius, self.obstacle_sub, self.obstacle_vel_sub, self.obstacle_pos,
             self.obstacle_vel, self.obstacle_radius, self._walls, env.world_wall_radius, self.lo, self.hi,
             self.clipped_steps, obs, out, self.last_outside, self.ever_outside, self.min_aa, self.min_ao,
-            self.contact_steps, self._buffer)
+            self.contact_steps, self._buffer, active)
         if bad >= 0:
             e, i = divmod(bad, n)
             raise ValueError(f"action of env {e}, {self.possible_agents[i]} is not finite: {u[e, i]} "
@@ -139,7 +146,7 @@ class BatchedNavEnv:
         rewards = out[:, :, fused.C_REWARD_SUM].copy()
         collided = out[:, :, fused.C_COLLIDED] != 0.0
         terminations = collided if env.terminate_on_collision else np.zeros((E, n), bool)
-        ended = (self.steps >= self.max_cycles) | terminations.any(axis=1)
+        ended = ((self.steps >= self.max_cycles) | terminations.any(axis=1)) & active
         truncations = np.broadcast_to((ended)[:, None], (E, n)) & ~terminations
         infos = {key: out[:, :, c] for c, key in enumerate(_INFO_COLUMNS)}
         for key in ("collided", "in_target", "action_clipped"):

@@ -538,20 +538,26 @@ def post_step(params, K, M, token, pos, x2, prev_pos, prev_dist, entered, target
 def batch_step(world, u, bound, order, substeps, h, steps, params, K, M, token, pos, x2, prev_pos, prev_dist,
                entered, alive, target, t_c, social, rho, target_radius, obstacle_sub, obstacle_vel_sub,
                obstacle_pos, obstacle_vel, obstacle_radius, walls, wall_radius, lo, hi, clipped_steps, obs,
-               out, last_outside, ever_outside, min_aa, min_ao, contact_steps, buf):
-    """One step of E envs of one scenario family (``(E, n, ...)`` arrays, static
-    obstacles): every env's actions are checked first (returns ``e * n + i`` of
-    the first non-finite action, state untouched, or -1), then each env runs
-    :func:`advance` and :func:`post_step` as the single env does."""
+               out, last_outside, ever_outside, min_aa, min_ao, contact_steps, buf, active):
+    """One step of the E envs with ``active[e]`` of one scenario family
+    (``(E, n, ...)`` arrays, static obstacles): every stepped env's actions are
+    checked first (returns ``e * n + i`` of the first non-finite action, state
+    untouched, or -1), then each runs :func:`advance` and :func:`post_step` as the
+    single env does (the others keep their state; their rows of ``obs`` and
+    ``out`` are not written)."""
     E, n, d = u.shape
     uc = np.empty_like(u)
     clipped = np.zeros((E, n), dtype=np.bool_)
     for e in range(E):
+        if not active[e]:
+            continue
         bad = clip_actions(u[e], bound[e], uc[e], clipped[e])
         if bad >= 0:
             return e * n + bad
     collided = np.zeros(n, dtype=np.bool_)
     for e in range(E):
+        if not active[e]:
+            continue
         for i in range(n):
             if not alive[e, i]:
                 for a in range(d):

@@ -69,6 +69,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--name", default=None, help="file stem (default ppo_<scenario>_<dim>d_n<n>)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--n-envs", type=int, default=8, help="env copies (rows = n_envs * n_agents)")
+    p.add_argument("--batched", action="store_true",
+                   help="step the env copies in one compiled call (policies.ppo.batched_vec_env; "
+                        "nominal dynamics, no disturbance, static obstacles)")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     p.add_argument("--action-repeat", type=int, default=5, help="env steps per decision")
     p.add_argument("--frame", choices=("world", "target"), default="world",
@@ -298,8 +301,17 @@ def train(cfg: dict, progress: bool = True) -> dict:
                          "n_obstacles": layout.n_obstacles, "size": layout.size}
     cfg["dt"], cfg["max_cycles"] = probe.unwrapped.dt, probe.unwrapped.max_cycles
     cfg["order"] = int(np.atleast_1d(probe.unwrapped.task.order)[0])  # checked by PPOPolicy at load
-    venv = VecMonitor(ParallelEnvVec(lambda: make_env(cfg), n_envs=cfg["n_envs"], seed=cfg["seed"],
-                                     action_repeat=cfg["action_repeat"], frame=cfg.get("frame", "world")))
+    if cfg.get("batched"):
+        from policies.ppo.batched_vec_env import BatchedVecEnv
+        from stt_env import nav2d_v0, nav3d_v0
+
+        module = nav2d_v0 if cfg["dim"] == 2 else nav3d_v0
+        rows = BatchedVecEnv(module.vector_env(cfg["n_envs"], **env_kwargs(cfg)), seed=cfg["seed"],
+                             action_repeat=cfg["action_repeat"], frame=cfg.get("frame", "world"))
+    else:
+        rows = ParallelEnvVec(lambda: make_env(cfg), n_envs=cfg["n_envs"], seed=cfg["seed"],
+                              action_repeat=cfg["action_repeat"], frame=cfg.get("frame", "world"))
+    venv = VecMonitor(rows)
     last_zip, state_path = out / f"{name}_last.zip", out / f"{name}_state.json"
     resumed = bool(cfg.get("resume")) and last_zip.exists() and state_path.exists()
     state = json.loads(state_path.read_text()) if resumed else {}
