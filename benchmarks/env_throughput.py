@@ -18,7 +18,9 @@ Rows (2D, ``random_swap``, default settings, random actions drawn beforehand):
 
 Each point runs at least ``--seconds`` of CPU time per round (at least 3
 steps) and the best of ``--rounds`` interleaved rounds is kept; a point whose
-single step takes longer than ``MAX_STEP_S`` is skipped and says so. The table
+single step takes longer than ``MAX_STEP_S`` is skipped and says so, and peers
+are not run above ``PEER_MAX_N`` agents (their n^2 pair terms and JaxMARL's
+compile per n would take minutes per point). The table
 and the acceptance ratios (batched env, 256 envs, n = 5 and 20: at least 2x VMAS
 with 256 envs and at least JaxMARL vmapped) are printed and written with the
 figure as ``env.md`` and ``env.png`` into ``--out DIR`` (default
@@ -42,6 +44,10 @@ from stt_env import fused, nav2d_v0  # noqa: E402
 
 MAX_STEP_S = 2.0   # a point whose single step takes longer is not measured
 E_BATCH = 256
+# Peers compute every pair of entities per step (n^2) and JaxMARL compiles the
+# whole graph per n: above these sizes a point would take minutes, so it is not run.
+PEER_MAX_N = {"mpe2": 100, "vmas": 100, "jaxmarl": 100}
+PEER_MAX_AGENTS = 25_600   # n x envs of a batched peer
 
 
 def _timed(step, seconds: float) -> float:
@@ -173,18 +179,29 @@ def jaxmarl_env(n: int, E: int | None):
     return step, n * (E or 1)
 
 
-ROWS = [  # (label, builder, kind): kind "ours" or the peer's package
-    ("single env (dict)", lambda n: ours_single(n, False), "ours"),
-    ("single env (array)", lambda n: ours_single(n, True), "ours"),
-    ("fused reference", ours_reference, "ours"),
-    ("batched env, 1", lambda n: ours_batched(n, 1), "ours"),
-    (f"batched env, {E_BATCH}", lambda n: ours_batched(n, E_BATCH), "ours"),
-    ("MPE simple_spread (mpe2)", mpe, "mpe2"),
-    ("VMAS simple_spread, 1", lambda n: vmas_env(n, 1), "vmas"),
-    (f"VMAS simple_spread, {E_BATCH}", lambda n: vmas_env(n, E_BATCH), "vmas"),
-    ("JaxMARL MPE, jit", lambda n: jaxmarl_env(n, None), "jaxmarl"),
-    (f"JaxMARL MPE, jit + vmap {E_BATCH}", lambda n: jaxmarl_env(n, E_BATCH), "jaxmarl"),
+ROWS = [  # (label, builder, kind, envs): kind "ours" or the peer's package
+    ("single env (dict)", lambda n: ours_single(n, False), "ours", 1),
+    ("single env (array)", lambda n: ours_single(n, True), "ours", 1),
+    ("fused reference", ours_reference, "ours", 1),
+    ("batched env, 1", lambda n: ours_batched(n, 1), "ours", 1),
+    (f"batched env, {E_BATCH}", lambda n: ours_batched(n, E_BATCH), "ours", E_BATCH),
+    ("MPE simple_spread (mpe2)", mpe, "mpe2", 1),
+    ("VMAS simple_spread, 1", lambda n: vmas_env(n, 1), "vmas", 1),
+    (f"VMAS simple_spread, {E_BATCH}", lambda n: vmas_env(n, E_BATCH), "vmas", E_BATCH),
+    ("JaxMARL MPE, jit", lambda n: jaxmarl_env(n, None), "jaxmarl", 1),
+    (f"JaxMARL MPE, jit + vmap {E_BATCH}", lambda n: jaxmarl_env(n, E_BATCH), "jaxmarl", E_BATCH),
 ]
+
+
+def _too_big(package: str, n: int, envs: int) -> str | None:
+    """Why a peer's point is not run (bounded time per point), or None."""
+    if package == "ours":
+        return None
+    if n > PEER_MAX_N[package]:
+        return f"not run above n = {PEER_MAX_N[package]}"
+    if envs > 1 and n * envs > PEER_MAX_AGENTS:
+        return f"not run above {PEER_MAX_AGENTS:,} agents per step"
+    return None
 
 
 def _installed(package: str) -> str | None:
@@ -224,9 +241,10 @@ def measure_rows(ns, seconds: float, rounds: int) -> dict:
     """``{(label, n): agent-steps per CPU second or a reason}``, best of interleaved rounds."""
     results: dict = {}
     steppers: dict = {}
-    for label, build, package in ROWS:
-        why = _installed(package)
+    for label, build, package, envs in ROWS:
+        installed = _installed(package)
         for n in ns:
+            why = installed or _too_big(package, n, envs)
             if why:
                 results[(label, n)] = why
                 continue
@@ -253,7 +271,7 @@ def measure_rows(ns, seconds: float, rounds: int) -> dict:
 def table(ns, results) -> list[str]:
     lines = ["| row | " + " | ".join(f"n = {n}" for n in ns) + " |",
              "|---|" + "---:|" * len(ns)]
-    for label, _, _ in ROWS:
+    for label, *_ in ROWS:
         cells = []
         for n in ns:
             v = results.get((label, n))
@@ -289,7 +307,7 @@ def plot(ns, results, path: Path) -> None:
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
     styles = ["o-", "o--", "k-", "s:", "s-", "^-", "v:", "v-", "d:", "d-"]
-    for (label, _, _), style in zip(ROWS, styles):
+    for (label, *_), style in zip(ROWS, styles):
         pts = [(n, results[(label, n)]) for n in ns if isinstance(results.get((label, n)), float)]
         if pts:
             ax.loglog(*zip(*pts), style, label=label)

@@ -72,7 +72,7 @@ class StepInfos(dict):
     __slots__ = ("_pending",)
 
     def __init__(self, agents, out, live, t):
-        super().__init__((a, {}) for a in agents)
+        super().__init__(zip(agents, [{} for _ in agents]))
         self._pending = (out, live, t)
 
     def _fill(self) -> None:
@@ -328,6 +328,9 @@ class NavEnv(ParallelEnv):
         self._world_kind = 0 if self.physics == "pymunk" and self.dim == 2 else (2 if self.dim == 2 else 3)
         self._nominal = self.dynamics.nominal and self.w_max == 0.0 and self._world_kind
         self._contacts = np.empty((4 * task.n_agents + 16, 3), dtype=np.int64)
+        self._touched_last = True   # the world's contact log is cleared at the first step
+        layout = self.obs_layout
+        self._layout_ints = (layout.n_neighbors, layout.n_obstacles, layout.token_size, layout.size)
         if not task.obstacles.moving:   # the obstacles of every sub-step of advance
             op, ov = task.obstacles.state(0.0)
             self._static_obstacles = (np.repeat(op[None], self.substeps, axis=0),
@@ -453,7 +456,8 @@ class NavEnv(ParallelEnv):
         self.clipped_steps += clipped  # (dead agents' rows of u are zero: _action_array)
         h = self.dt / self.substeps
         contacts = self.world.contacts
-        contacts.clear()
+        if self._touched_last or not self._world_kind:
+            contacts.clear()
         collided = np.zeros(len(self.possible_agents), dtype=np.bool_)
         count = 0
         if self._nominal:   # the whole physics in one compiled call
@@ -498,19 +502,20 @@ class NavEnv(ParallelEnv):
                 self.x2[~self.alive] = 0.0
         if count:
             contacts.add(self._contacts[:count])
+        self._touched_last = count > 0
         if not self._world_kind:
             collided = contacts.agents_in_contact()
         self.steps += 1
         self.t = self.steps * self.dt  # no accumulated rounding
         self.obstacle_pos, self.obstacle_vel = task.obstacles.state(self.t)
         n = len(self.possible_agents)
-        self._obs_array = obs_arr = np.empty((n, self.obs_layout.size), dtype=np.float32)
+        K, M, token, size = self._layout_ints
+        self._obs_array = obs_arr = np.empty((n, size), dtype=np.float32)
         self._step_out = out = np.empty((n, fused.N_COLUMNS))
         monitor = self.monitor
         self._params[fused.P_T] = self.t
-        layout = self.obs_layout
         touched = fused.post_step(
-            self._params, layout.n_neighbors, layout.n_obstacles, layout.token_size, self.pos, self.x2,
+            self._params, K, M, token, self.pos, self.x2,
             self._prev_pos, self._dist, self.entered, self._target, self._t_c, self._social, self._rho,
             self._target_radius, self.obstacle_pos, self.obstacle_vel, self._obstacle_radius, collided,
             clipped, obs_arr, out, monitor.last_outside, monitor.ever_outside_after_tc,
