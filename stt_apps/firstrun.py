@@ -10,7 +10,7 @@ from stt_env.jitcache import cache_dirs
 
 _ROOT = Path(__file__).resolve().parents[1]
 # the kernels every episode compiles (the 3D world adds worlds.py, the 2D world does not)
-ENV_KERNELS = ("stt_env/sensing.py", "stt_env/spatial.py")
+ENV_KERNELS = ("stt_env/sensing.py", "stt_env/spatial.py", "stt_env/fused.py")
 STT_KERNELS = tuple(f"policies/stt/kernels/{m}.py" for m in ("advance", "arrays", "control", "grid",
                                                               "scalar", "step"))
 NOTICE = "compiling kernels once, about a minute (later runs load them from the cache) ..."
