@@ -1,24 +1,27 @@
-"""PPO policy compute time per env step for all agents, beside STT's in the same loop.
+"""PPO policy compute time per env step for all agents: the compiled torch-free
+forward pass beside the torch one, and STT's, in the same loop.
 
     python benchmarks/ppo_step.py [--steps 300] [--out DIR]
 
-Runs ``make_policy("ppo", env)`` (the shipped checkpoint of each world,
-re-packing the env's observation into its training layout) and
-``make_policy("stt", env)`` on real observations of ``random_swap`` (2D
-order-1 robots, 3D order-2 UAVs, the env's default arguments) and times every
-``policy.act(obs)``; the env is stepped in between (physics is not timed).
+Runs ``make_policy("ppo", env)`` (the shipped checkpoint of each world: its
+exported actor, :mod:`policies.ppo.kernels`), the same checkpoint's SB3 model
+through torch (``backend="torch"``, the path every PPO act took before the
+export; 1 torch thread) and ``make_policy("stt", env)`` on real observations of
+``random_swap`` (2D order-1 robots, 3D order-2 UAVs, the env's default
+arguments), and times every ``policy.act(obs)``; the env is stepped in
+between (physics is not timed). The three run in interleaved rounds of
+``--steps / --rounds`` steps on the same observations, so a change of load on
+a shared machine hits them alike; the ratios are of medians of the same run.
 
 * ``decide``: PPO with ``action_repeat=1``, so every call re-packs the
-  observations and runs the network: one batched forward pass for all agents
-  (the ``passes/act`` column counts the extractor's forward calls per ``act``);
-* ``held``: PPO as shipped, deciding every ``action_repeat``-th step and
-  holding the action in between (mean over steps: what an env loop pays);
+  observations and runs the network: one batched forward pass for all agents;
+* ``held``: the exported PPO as shipped, deciding every ``action_repeat``-th
+  step and holding the action in between (mean over steps: what an env loop pays);
 * ``stt``: the STT policy's ``act`` in the same loop.
 
-Medians (us) because the machine is shared (means carry its spikes: compare
-the decide mean with its median); the Python reference timing of
-:mod:`machine` says how fast it was. Writes ``ppo.md`` into ``--out DIR``
-(default ``out/benchmarks``; ``--out docs/benchmarks`` for the shipped table).
+Prints the table and writes it (with the command and the machine) as ``ppo.md`` into
+``--out DIR`` (default ``out/benchmarks``; ``--out docs/benchmarks`` for the shipped table).
+Needs torch and stable-baselines3 for the torch column (``--no-torch`` leaves it out).
 """
 from __future__ import annotations
 
@@ -34,89 +37,109 @@ import report
 from policies import make_policy
 from stt_env import nav2d_v0, nav3d_v0
 
+MODULES = {2: nav2d_v0, 3: nav3d_v0}
 
-def time_act(mod, n: int, name: str, steps: int, warmup: int, seed: int = 0, **policy_kw):
-    """(us per act call, forward passes per call) of ``steps`` timed steps after ``warmup``."""
+
+def _policies(mod, n: int, with_torch: bool) -> dict:
+    from policies.ppo import SHIPPED
+
     env = mod.parallel_env(scenario="random_swap", n_agents=n)
+    dim = env.unwrapped.obs_layout.dim
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        pol = make_policy(name, env, **policy_kw)
-    passes = [0]
-    if name == "ppo":
-        pol.model.policy.features_extractor.register_forward_hook(lambda *a: passes.__setitem__(0, passes[0] + 1))
+        pols = {"numpy": make_policy("ppo", env, action_repeat=1), "held": make_policy("ppo", env),
+                "stt": make_policy("stt", env)}
+        if with_torch:
+            pols["torch"] = make_policy("ppo", env, path=SHIPPED[dim].with_suffix(".zip"), backend="torch",
+                                        action_repeat=1)
+    return env, pols
+
+
+def time_round(env, pols: dict, steps: int, warmup: int, seed: int, driver: str = "stt") -> dict:
+    """Microseconds per ``act`` of every policy on the same ``steps`` observations
+    (the env driven by ``driver``'s actions), after ``warmup`` steps."""
     obs, infos = env.reset(seed=seed)
-    pol.reset(obs, infos)
-    us = []
+    for pol in pols.values():
+        pol.reset(obs, infos)
+    us = {name: [] for name in pols}
     for k in range(warmup + steps):
         if not env.agents:
             obs, infos = env.reset(seed=seed)
-            pol.reset(obs, infos)
-        if k == warmup:
-            passes[0] = 0
-        t0 = time.perf_counter()
-        acts = pol.act(obs)
-        if k >= warmup:
-            us.append(1e6 * (time.perf_counter() - t0))
+            for pol in pols.values():
+                pol.reset(obs, infos)
+        acts = None
+        for name, pol in pols.items():
+            t0 = time.perf_counter()
+            a = pol.act(obs)
+            if k >= warmup:
+                us[name].append(1e6 * (time.perf_counter() - t0))
+            if name == driver:
+                acts = a
         obs, *_ = env.step(acts)
-    return np.array(us), passes[0] / steps
+    return {name: np.array(v) for name, v in us.items()}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--steps", type=int, default=300)
-    ap.add_argument("--warmup", type=int, default=20)
+    ap.add_argument("--steps", type=int, default=300, help="timed steps per (world, n)")
+    ap.add_argument("--rounds", type=int, default=5, help="interleaved rounds the steps are split into")
+    ap.add_argument("--warmup", type=int, default=10)
     ap.add_argument("--ns", default="5,10,20")
     ap.add_argument("--dims", default="2,3")
+    ap.add_argument("--no-torch", action="store_true", help="leave out the torch column")
     report.add_out_argument(ap, "ppo.md")
-    ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
-    import torch as th
+    with_torch = not args.no_torch
+    if with_torch:
+        import torch as th
 
-    th.set_num_threads(1)
+        th.set_num_threads(1)
     ref = machine.reference_seconds()
-    rows = []
-    header = (f"| dim | n | PPO decide med (us) | PPO decide mean (us) | passes/act | PPO held mean (us) | "
-              f"action_repeat | STT act med (us) | PPO decide / STT (medians) |")
+    header = ("| dim | n | PPO decide, compiled (us) | PPO decide, torch (us) | torch / compiled | "
+              "PPO held mean, compiled (us) | action_repeat | STT act (us) | compiled / STT |")
     lines = [header, "|" + "---|" * 9]
-    print(header)
+    print(header, flush=True)
     for d in (int(x) for x in args.dims.split(",")):
-        mod = nav2d_v0 if d == 2 else nav3d_v0
         for n in (int(x) for x in args.ns.split(",")):
-            dec, passes = time_act(mod, n, "ppo", args.steps, args.warmup, action_repeat=1)
-            held, _ = time_act(mod, n, "ppo", args.steps, args.warmup)
-            stt, _ = time_act(mod, n, "stt", args.steps, args.warmup)
-            env = mod.parallel_env(scenario="random_swap", n_agents=n)
-            rep = make_policy("ppo", env).action_repeat
-            row = (f"| {d}D | {n} | {np.median(dec):.0f} | {dec.mean():.0f} | {passes:.2f} | {held.mean():.0f} | {rep} | "
-                   f"{np.median(stt):.0f} | {np.median(dec) / np.median(stt):.1f} |")
-            rows.append(row)
+            env, pols = _policies(MODULES[d], n, with_torch)
+            per = max(1, args.steps // args.rounds)
+            runs = [time_round(env, pols, per, args.warmup, seed=2000 + r) for r in range(args.rounds)]
+            t = {name: np.concatenate([r[name] for r in runs]) for name in pols}
+            med = {name: float(np.median(v)) for name, v in t.items()}
+            torch_cells = (f"{med['torch']:.0f} | {med['torch'] / med['numpy']:.1f}" if with_torch else "– | –")
+            row = (f"| {d}D | {n} | {med['numpy']:.0f} | {torch_cells} | {t['held'].mean():.0f} | "
+                   f"{pols['held'].action_repeat} | {med['stt']:.0f} | {med['numpy'] / med['stt']:.1f} |")
             lines.append(row)
             print(row, flush=True)
     ref_after = machine.reference_seconds()
+    versions = f"numpy {np.__version__}"
+    if with_torch:
+        versions += f", torch {th.__version__}"
     text = "\n".join([
-        "# PPO policy step time, beside STT",
+        "# PPO policy step time: compiled forward pass, torch, STT",
         "",
         "Compute time of `policy.act(obs)` per env step for **all agents**, on `random_swap` with the",
         "env's default arguments (2D order-1 robots, 3D order-2 UAVs), real observations, env stepped in",
-        "between, physics not timed. PPO is the shipped checkpoint of each world (torch, 1 thread, CPU);",
-        "*decide* re-packs the observations and runs the network at every call (`action_repeat=1`),",
-        "*passes/act* counts the attention extractor's forward calls per call (1: one batched pass for all",
-        "agents); *held* is PPO as shipped, deciding every `action_repeat`-th step (mean over steps).",
-        "STT is `make_policy(\"stt\", env)` timed in the same loop (its own benchmark, with the compiled",
-        "kernel alone, is [stt.md](stt.md)).",
+        "between, physics not timed. *Compiled*: `make_policy(\"ppo\", env)`, the shipped checkpoint's",
+        "exported actor run by `policies/ppo/kernels.py` (numba, no torch); *torch*: the same checkpoint's",
+        "SB3 model (`backend=\"torch\"`, 1 thread), the path every PPO act took before the export. *Decide*",
+        "re-packs the observations and runs the network at every call (`action_repeat=1`): one batched",
+        "pass for all agents; *held* is the compiled PPO as shipped, deciding every `action_repeat`-th",
+        "step (mean over steps). STT is `make_policy(\"stt\", env)` timed in the same loop (its own",
+        "benchmark, with the compiled kernel alone, is [stt.md](stt.md)). The policies act in turn on the",
+        "same observations, in interleaved rounds; medians; the ratios are of the same run.",
         "",
-        f"Command: `python benchmarks/ppo_step.py` ({args.steps} timed steps after {args.warmup} warm-up "
-        "steps, medians).",
+        f"Command: `python benchmarks/ppo_step.py --steps {args.steps} --rounds {args.rounds} --out docs/benchmarks` "
+        f"({args.warmup} warm-up steps per round).",
         "",
         *lines,
         "",
         f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
-        f"torch {th.__version__}; reference loop (10^7 additions) {ref:.2f} s before, {ref_after:.2f} s after "
+        f"{versions}; reference loop (10^7 additions) {ref:.2f} s before, {ref_after:.2f} s after "
         "(shared 2-core host: other jobs ran meanwhile).",
         "",
     ])
-    if not args.no_write:
-        report.write(args.out, "ppo.md", text)
+    report.write(args.out, "ppo.md", text)
 
 
 if __name__ == "__main__":

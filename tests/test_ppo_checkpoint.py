@@ -1,19 +1,17 @@
 """The shipped checkpoints (one per world): documented, load through
-make_policy("ppo", env) by the env's world, act within bounds deterministically
-at any n, and keep their held-out rates (a floor a few points under the rates
-measured in docs/ppo/README.md, so a collapsed checkpoint fails)."""
+make_policy("ppo", env) by the env's world (exported actors, no torch), act
+within bounds deterministically at any n, and keep their held-out rates (a
+floor a few points under the rates measured in docs/ppo/README.md, so a
+collapsed checkpoint fails)."""
 
 import numpy as np
 import pytest
 
-pytest.importorskip("torch")
-pytest.importorskip("stable_baselines3")
-
-from policies import make_policy  # noqa: E402
-from policies.ppo import SHIPPED, load_config  # noqa: E402
-from policies.ppo.policy import DEFAULT_CHECKPOINT  # noqa: E402
-from stt_env import nav2d_v0, nav3d_v0  # noqa: E402
-from stt_apps.evaluation import run_episode  # noqa: E402
+from policies import make_policy
+from policies.ppo import SHIPPED, load_config
+from policies.ppo.policy import DEFAULT_CHECKPOINT
+from stt_env import nav2d_v0, nav3d_v0
+from stt_apps.evaluation import run_episode
 
 MODULES = {2: nav2d_v0, 3: nav3d_v0}
 TEST_SEEDS = range(1000, 1010)  # never used in training (episodes: seeds 0-7's streams; validation: 500-509)
@@ -31,7 +29,8 @@ def _env(dim, n, **kw):
 @pytest.mark.parametrize("dim", sorted(SHIPPED))
 def test_shipped_checkpoint_is_small_and_documented(dim):
     path = SHIPPED[dim]
-    assert path.exists() and path.stat().st_size < 3_000_000
+    assert path.suffix == ".npz" and path.exists() and path.stat().st_size < 1_000_000
+    assert path.with_suffix(".zip").exists()  # the SB3 checkpoint it was exported from
     cfg = load_config(path)
     assert cfg["scenario"] == "random_swap" and cfg["dim"] == dim
     other = {2: 2, 3: 1}[dim]  # trained on the world's default order: the other one is refused
@@ -75,12 +74,13 @@ def test_held_out_rates_stay_near_the_measured_ones(dim, n):
     assert success >= floor_s and collision_free >= floor_cf, (success, collision_free)
 
 
+@pytest.mark.parametrize("suffix", [".zip", ".npz"])
 @pytest.mark.parametrize("damage", ["half", "tail", "flip", "config"])
-def test_corrupt_checkpoint_raises_naming_the_file(tmp_path, damage):
+def test_corrupt_checkpoint_raises_naming_the_file(tmp_path, damage, suffix):
     import shutil
 
-    data = DEFAULT_CHECKPOINT.read_bytes()
-    path = tmp_path / "ckpt.zip"
+    data = DEFAULT_CHECKPOINT.with_suffix(suffix).read_bytes()
+    path = tmp_path / f"ckpt{suffix}"
     shutil.copy(DEFAULT_CHECKPOINT.with_suffix(".json"), tmp_path / "ckpt.json")
     if damage == "half":    # killed while saving
         path.write_bytes(data[: len(data) // 2])
@@ -93,6 +93,6 @@ def test_corrupt_checkpoint_raises_naming_the_file(tmp_path, damage):
     else:
         path.write_bytes(data)
         (tmp_path / "ckpt.json").write_text('{"frame": "target", ')
-    name = "ckpt.json" if damage == "config" else "ckpt.zip"
+    name = "ckpt.json" if damage == "config" else f"ckpt{suffix}"
     with pytest.raises(ValueError, match=rf"{tmp_path}/{name}"):
         make_policy("ppo", _env(2, 5), path=path)

@@ -138,13 +138,24 @@ def test_wrong_world_or_order_is_an_error(tmp_path):
         PPOPolicy(nav3d_v0.parallel_env(scenario="random_swap", n_agents=4, order=1), path=p3)
 
 
-def test_act_is_one_batched_forward_pass_for_all_agents(tmp_path):
+def test_act_is_one_batched_forward_pass_for_all_agents(tmp_path, monkeypatch):
+    """Both backends: one call of the network for all 20 agents per decision."""
+    from policies.ppo import network
+
     path = _tiny_checkpoint(tmp_path, K=3, M=0)
     env = nav2d_v0.parallel_env(scenario="random_swap", n_agents=20)
-    pol = PPOPolicy(env, path=path)
-    batches = []
-    pol.model.policy.features_extractor.register_forward_hook(lambda m, inp, out: batches.append(inp[0].shape))
     obs, infos = env.reset(seed=0)
+    torch_pol = PPOPolicy(env, path=path, backend="torch")
+    batches = []
+    torch_pol.model.policy.features_extractor.register_forward_hook(
+        lambda m, inp, out: batches.append(inp[0].shape))
+    torch_pol.reset(obs, infos)
+    torch_pol.act(obs)
+    assert batches == [(20, torch_pol.net_layout.size)]
+    calls = []
+    kernel = network.kernels.policy_act
+    monkeypatch.setattr(network.kernels, "policy_act", lambda o, *a: calls.append(o.shape) or kernel(o, *a))
+    pol = PPOPolicy(env, path=path)
     pol.reset(obs, infos)
     pol.act(obs)
-    assert batches == [(20, pol.net_layout.size)]
+    assert pol.backend == "numpy" and calls == [(20, env.unwrapped.obs_layout.size)]

@@ -36,6 +36,16 @@ def _index(src, dst) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(pieces_src), np.concatenate(pieces_dst)
 
 
+def repack_index(src, dst) -> tuple[np.ndarray, np.ndarray]:
+    """Flat ``(src_index, dst_index)`` int64 arrays: entry ``src_index[i]`` of a row in
+    layout ``src`` goes to ``dst_index[i]`` of a zero row in layout ``dst``."""
+    if src == dst:
+        idx = np.arange(src.size, dtype=np.int64)
+        return idx, idx
+    s, d = _index(src, dst)
+    return s.astype(np.int64), d.astype(np.int64)
+
+
 def repack(obs: np.ndarray, src, dst) -> np.ndarray:
     """Observations ``(B, src.size)`` in layout ``src`` as ``(B, dst.size)`` in layout
     ``dst`` (a new array; the same array when the layouts are equal)."""
