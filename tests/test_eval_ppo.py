@@ -101,12 +101,18 @@ def test_main_runs_a_fixed_pair_scenario_and_counts_the_order():
 
 
 def test_ppo_results_table_puts_targets_beside_each_condition():
-    from train.ppo_results import table
+    from train.ppo_results import aggregate, table
 
-    rows = [{"dim": 2, "n": 5, "condition": c, "success_rate": s, "collision_free_rate": f}
-            for c, s, f in (("nominal", 0.92, 1.0), ("disturbance", 0.4, 0.48))]
-    rows.append({"dim": 3, "n": 20, "condition": "nominal", "success_rate": 0.0, "collision_free_rate": 0.1})
+    recs = [{"dim": 2, "n": 5, "obstacles": 0, "condition": c, "seed": s, "success": ok, "collision_free": cf,
+             "all_reached_by_tc": True}
+            for c, runs in (("nominal", ((1, 1), (1, 1), (0, 1))), ("disturbance", ((0, 0), (1, 1))))
+            for s, (ok, cf) in enumerate(runs)]
+    recs += [{"dim": 2, "n": 5, "obstacles": 4, "condition": "nominal", "seed": 0, "success": 1,
+              "collision_free": 1, "all_reached_by_tc": True},
+             {"dim": 3, "n": 20, "obstacles": 8, "condition": "nominal", "seed": 0, "refused": "cannot see"}]
+    rows = aggregate(recs)
     lines = table(rows, ("nominal", "disturbance")).splitlines()
-    assert lines[0].split(" | ")[3:] == ["nominal: success / collision-free", "disturbance: success / collision-free |"]
-    assert lines[2] == "| 2D | 5 | ≥ 90 % / ≥ 95 % | 92 % / 100 % | 40 % / 48 % |"
-    assert lines[3] == "| 3D | 20 | – | 0 % / 10 % |  |"
+    assert lines[0].split(" | ")[4:] == ["nominal: success / collision-free", "disturbance: success / collision-free |"]
+    assert lines[2] == "| 2D | 5 | 0 | ≥ 90 % / ≥ 95 % | 67 % / 100 % | 50 % / 50 % |"
+    assert lines[3] == "| 2D | 5 | 4 | – | 100 % / 100 % |  |"  # targets are for the obstacle-free task
+    assert lines[4] == "| 3D | 20 | 8 | – | refused |  |"

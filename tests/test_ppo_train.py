@@ -73,7 +73,7 @@ def test_init_from_starts_a_stage_with_the_saved_weights(tmp_path):
         assert th.equal(staged.policy.state_dict()[key], value), key
     assert not all(th.equal(fresh.policy.state_dict()[k], v) for k, v in saved.items())
     assert staged.num_timesteps == 0  # the count (and the optimiser) start afresh
-    with pytest.raises(RuntimeError, match="size mismatch"):
+    with pytest.raises(ValueError, match="network does not match.*other shapes"):
         build_model({**cfg, "embed_dim": 8, "init_from": str(tmp_path / "stage1.zip")}, venv, layout)
 
 

@@ -94,6 +94,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="gap [m] below which the discomfort term acts")
     p.add_argument("--env-kw", action="append", default=[], metavar="KEY=VALUE",
                    help="extra env/scenario keyword (JSON value), e.g. disturbance=0.1")
+    p.add_argument("--obstacle-mix", default=None, metavar="M1,M2,...",
+                   help="n_obstacles of the env copies, cycled over them (e.g. 0,4,8: copies 0, 3, 6 "
+                        "get none, 1, 4, 7 four, ...) and over the validation seeds; obs_obstacles "
+                        "defaults to the largest")
+    p.add_argument("--tc-factor", default=None, metavar="LO,HI",
+                   help="each episode's common t_c = k x its time-optimal manoeuvre, k ~ U(LO, HI) "
+                        "(train.prescribed_time); default: the env's own t_c")
     p.add_argument("--eval-every", type=int, default=50_000, help="timesteps between evaluations (0: off)")
     p.add_argument("--eval-seeds", default="500-509", help="held-out validation seeds (not the test seeds)")
     p.add_argument("--keep", choices=("best", "final"), default="best",
@@ -118,17 +125,49 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def env_kwargs(cfg: dict) -> dict:
-    return {**scenario_kwargs(cfg["scenario"], cfg["n_agents"]),
-            "reward_weights": cfg["reward_weights"], "comfort_distance": cfg["comfort_distance"],
-            **cfg["env_kw"]}
+def env_kwargs(cfg: dict, copy: int = 0) -> dict:
+    """The env keywords of env copy ``copy`` (its ``n_obstacles`` from ``obstacle_mix``)."""
+    kw = {**scenario_kwargs(cfg["scenario"], cfg["n_agents"]),
+          "reward_weights": cfg["reward_weights"], "comfort_distance": cfg["comfort_distance"],
+          **cfg["env_kw"]}
+    mix = cfg.get("obstacle_mix")
+    if mix:
+        kw["n_obstacles"] = int(mix[copy % len(mix)])
+        kw.setdefault("obs_obstacles", max(mix))
+    return kw
 
 
-def make_env(cfg: dict):
+def make_env(cfg: dict, copy: int = 0):
+    """Env copy ``copy`` of the run (``--obstacle-mix``), with the t_c spread of
+    ``--tc-factor`` when given."""
     from stt_env import nav2d_v0, nav3d_v0
 
     module = nav2d_v0 if cfg["dim"] == 2 else nav3d_v0
-    return module.parallel_env(**env_kwargs(cfg))
+    env = module.parallel_env(**env_kwargs(cfg, copy))
+    if cfg.get("tc_factor"):
+        from train.prescribed_time import PrescribedTimeSpread
+
+        env = PrescribedTimeSpread(env, cfg["tc_factor"])
+    return env
+
+
+def validation_envs(cfg: dict) -> list:
+    """One env per entry of ``obstacle_mix`` (one env without it): validation
+    seed ``i`` of the list runs in env ``i mod len``."""
+    return [make_env(cfg, copy) for copy in range(max(1, len(cfg.get("obstacle_mix") or ())))]
+
+
+def parse_ints(text: str | None, what: str) -> list[int] | None:
+    """``"0,4,8"`` -> ``[0, 4, 8]`` (``None`` stays ``None``); ``ValueError`` naming ``what``."""
+    if text is None:
+        return None
+    try:
+        values = [int(x) for x in str(text).split(",") if x.strip()]
+    except ValueError:
+        raise ValueError(f"{what} must be comma-separated integers, got {text!r}") from None
+    if not values or min(values) < 0:
+        raise ValueError(f"{what} must name at least one count >= 0, got {text!r}")
+    return values
 
 
 def parse_curriculum(text: str) -> list[dict]:
@@ -171,23 +210,33 @@ def config_from_args(args: argparse.Namespace) -> dict:
     cfg.update(name=name, reward_weights=rewards, proximity_weight=rewards["proximity"], env_kw=_kv(args.env_kw),
                eval_seeds=_parse_seeds(args.eval_seeds),
                net_arch=[int(x) for x in str(args.net_arch).split(",") if x],
-               normalize_actions=True)
+               normalize_actions=True, obstacle_mix=parse_ints(args.obstacle_mix, "--obstacle-mix"))
+    if args.tc_factor is not None:
+        from train.prescribed_time import check_factors
+
+        cfg["tc_factor"] = list(check_factors(str(args.tc_factor).split(",")))
+        if "t_c" in cfg["env_kw"]:
+            raise ValueError("--tc-factor draws t_c; drop --env-kw t_c=...")
+    if cfg["obstacle_mix"] and "n_obstacles" in cfg["env_kw"]:
+        raise ValueError("--obstacle-mix sets n_obstacles per env copy; drop --env-kw n_obstacles=...")
     return cfg
 
 
 def evaluate(model, cfg: dict, seeds: list[int], env=None, action_repeat: int | None = None) -> dict:
     """Deterministic episodes on ``seeds``: means of the quantities of
-    :mod:`stt_apps.metrics` (``reach_minus_tc`` over the arrived agents)."""
+    :mod:`stt_apps.metrics` (``reach_minus_tc`` over the arrived agents).
+    ``env`` is one env or a list (seed ``i`` runs in ``env[i mod len]``;
+    default :func:`validation_envs`)."""
     from policies.ppo.policy import PPOPolicy
     from stt_apps.evaluation import run_episode
     from stt_apps.metrics import episode_metrics
 
-    env = env if env is not None else make_env(cfg)
-
-    pol = PPOPolicy(env, model=model, action_repeat=action_repeat or cfg["action_repeat"],
-                    frame=cfg.get("frame", "world"), config=cfg)
+    envs = validation_envs(cfg) if env is None else list(env) if isinstance(env, (list, tuple)) else [env]
+    pols = [PPOPolicy(e, model=model, action_repeat=action_repeat or cfg["action_repeat"],
+                      frame=cfg.get("frame", "world"), config=cfg) for e in envs]
     rows, soc, exc = [], [], []
-    for s in seeds:
+    for i, s in enumerate(seeds):
+        env, pol = envs[i % len(envs)], pols[i % len(pols)]
         res = run_episode(env, pol, seed=int(s))
         task = env.unwrapped.task                     # drawn at this episode's reset
         so, ex = path_excess(res)
@@ -261,8 +310,39 @@ def build_model(cfg: dict, venv, layout):
         from stable_baselines3.common.save_util import load_from_zip_file
 
         _, params, _ = load_from_zip_file(str(cfg["init_from"]), device=cfg["device"], load_data=False)
-        model.policy.load_state_dict(params["policy"], strict=True)
+        filled = load_policy_weights(model.policy, params["policy"])
+        if filled:
+            cfg["init_obstacle_branch"] = "obs_net from nbr_net (the start had no obstacle tokens)"
     return model
+
+
+#: the extractor prefixes SB3 keeps in a policy's state dict (one shared extractor)
+EXTRACTOR_PREFIXES = ("features_extractor.", "pi_features_extractor.", "vf_features_extractor.")
+
+
+def load_policy_weights(policy, state: dict) -> bool:
+    """Load ``state`` into ``policy``; a start without an obstacle branch (trained
+    with ``obs_obstacles=0``) into a network with one gets its obstacle MLP as a
+    copy of its neighbour MLP: both read ``(rel_pos, rel_vel, scalar, distance)``,
+    so an obstacle starts out as a neighbour of social index ``radius / 5 m``,
+    an egoist, which the network already gives way to. Returns whether it did;
+    any other mismatch is a ``ValueError``."""
+    own = policy.state_dict()
+    missing = sorted(set(own) - set(state))
+    unexpected = sorted(set(state) - set(own))
+    obstacle = [k for k in missing if any(k.startswith(p + "obs_net.") for p in EXTRACTOR_PREFIXES)]
+    reshaped = sorted(k for k in set(own) & set(state) if tuple(own[k].shape) != tuple(state[k].shape))
+    if unexpected or missing != obstacle or reshaped:
+        raise ValueError(f"--init-from network does not match: missing {missing}, unexpected {unexpected}, "
+                         f"other shapes {reshaped}")
+    state = dict(state)
+    for key in obstacle:
+        source = key.replace(".obs_net.", ".nbr_net.")
+        if source not in state or state[source].shape != own[key].shape:
+            raise ValueError(f"--init-from has no neighbour MLP {source!r} to start the obstacle branch from")
+        state[key] = state[source].clone()
+    policy.load_state_dict(state, strict=True)
+    return bool(obstacle)
 
 
 def load_run(path: Path, venv, cfg: dict):
@@ -292,13 +372,15 @@ def train(cfg: dict, progress: bool = True) -> dict:
     out = Path(cfg["out"])
     out.mkdir(parents=True, exist_ok=True)
     name = cfg["name"]
-    probe = make_env(cfg)
+    probes = validation_envs(cfg)
+    probe = probes[0]
     layout = probe.unwrapped.obs_layout
     cfg["obs_layout"] = {"dim": layout.dim, "n_neighbors": layout.n_neighbors,
                          "n_obstacles": layout.n_obstacles, "size": layout.size}
     cfg["dt"], cfg["max_cycles"] = probe.unwrapped.dt, probe.unwrapped.max_cycles
     cfg["order"] = int(np.atleast_1d(probe.unwrapped.task.order)[0])  # checked by PPOPolicy at load
-    venv = VecMonitor(ParallelEnvVec(lambda: make_env(cfg), n_envs=cfg["n_envs"], seed=cfg["seed"],
+    copies = iter(range(cfg["n_envs"]))
+    venv = VecMonitor(ParallelEnvVec(lambda: make_env(cfg, next(copies)), n_envs=cfg["n_envs"], seed=cfg["seed"],
                                      action_repeat=cfg["action_repeat"], frame=cfg.get("frame", "world")))
     last_zip, state_path = out / f"{name}_last.zip", out / f"{name}_state.json"
     resumed = bool(cfg.get("resume")) and last_zip.exists() and state_path.exists()
@@ -336,7 +418,7 @@ def train(cfg: dict, progress: bool = True) -> dict:
         row = {"timesteps": int(timesteps), "wall_s": round(time.perf_counter() - t_start, 2),
                "ep_return_mean": float(np.mean([e["r"] for e in eps])) if eps else float("nan")}
         if with_eval and seeds:
-            ev = evaluate(model, cfg, seeds, env=probe)
+            ev = evaluate(model, cfg, seeds, env=probes)
             row.update({f"eval_{k}": v for k, v in ev.items()})
             if _score(ev, gw) >= best["score"]:
                 best.update(score=_score(ev, gw), timesteps=int(timesteps), eval=ev)
@@ -405,7 +487,7 @@ def train(cfg: dict, progress: bool = True) -> dict:
     wall = time.perf_counter() - t_start
     save_state(periodic.next_eval)
     model.save(out / f"{name}_final.zip")
-    final_eval = evaluate(model, cfg, seeds, env=probe) if seeds else {}
+    final_eval = evaluate(model, cfg, seeds, env=probes) if seeds else {}
     if seeds and _score(final_eval, gw) >= best["score"]:
         best.update(score=_score(final_eval, gw), timesteps=int(model.num_timesteps), eval=final_eval)
         model.save(out / f"{name}_best.zip")
