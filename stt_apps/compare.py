@@ -202,6 +202,8 @@ def _episode(job: Job, env=None):
 
     env = _make_env(job) if env is None else env
     name, kwargs = policy_spec(job.method)
+    if name == "ppo":  # measured where a checkpoint blind to obstacles is refused by default
+        kwargs = {**kwargs, "allow_unseen_obstacles": True}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         policy = make_policy(name, env, **kwargs)

@@ -351,3 +351,14 @@ def test_obstacle_tokens_without_obstacles_in_training_are_refused_too(tmp_path)
                          ("passage", {"dim": 2, "env_kwargs": {"scenario": "narrow_passage"}}),
                          ("unknown", {})):  # no record: the tokens are all there is to go by
         assert PPOPolicy(env, path=_saved(tmp_path, net, name, config)).net_layout.n_obstacles == 2
+
+
+def test_the_comparison_measures_ppo_where_it_is_refused_by_default():
+    """stt-env compare runs its PPO rows with obstacles (the table shows what it does
+    there); a plain make_policy still refuses (test above)."""
+    from stt_apps.compare import Job, run_job
+
+    if ActorNetwork.load(SHIPPED[2]).layout.n_obstacles > 0:
+        pytest.skip("the shipped 2D checkpoint sees obstacles")
+    rec = run_job(Job("ppo", 2, 3, "nominal", 0, obstacles=2))
+    assert rec["steps"] > 0 and rec["min_clearance_obstacles"] is not None
