@@ -8,10 +8,10 @@ exported actor, :mod:`policies.ppo.kernels`), the same checkpoint's SB3 model
 through torch (``backend="torch"``, the path every PPO act took before the
 export; 1 torch thread) and ``make_policy("stt", env)`` on real observations of
 ``random_swap`` (2D order-1 robots, 3D order-2 UAVs, the env's default
-arguments), and times every ``policy.act(obs)``; the env is stepped in
-between (physics is not timed). The three run in interleaved rounds of
-``--steps / --rounds`` steps on the same observations, so a change of load on
-a shared machine hits them alike; the ratios are of medians of the same run.
+arguments), and times every ``policy.act(obs)`` of a policy driving the env
+(physics is not timed). The policies take turns in rounds of ``--steps /
+--rounds`` steps from the same seeds, so a change of load on a shared machine
+hits them alike; the ratios are of medians of the same run.
 
 * ``decide``: PPO with ``action_repeat=1``, so every call re-packs the
   observations and runs the network: one batched forward pass for all agents;
@@ -55,34 +55,28 @@ def _policies(mod, n: int, with_torch: bool) -> dict:
     return env, pols
 
 
-def time_round(env, pols: dict, steps: int, warmup: int, seed: int, driver: str = "stt") -> dict:
-    """Microseconds per ``act`` of every policy on the same ``steps`` observations
-    (the env driven by ``driver``'s actions), after ``warmup`` steps."""
+def time_policy(env, pol, steps: int, warmup: int, seed: int) -> np.ndarray:
+    """Microseconds per ``act`` of ``pol`` driving ``env`` for ``steps`` steps after
+    ``warmup`` (an episode that ends restarts from ``seed``)."""
     obs, infos = env.reset(seed=seed)
-    for pol in pols.values():
-        pol.reset(obs, infos)
-    us = {name: [] for name in pols}
+    pol.reset(obs, infos)
+    us = []
     for k in range(warmup + steps):
         if not env.agents:
             obs, infos = env.reset(seed=seed)
-            for pol in pols.values():
-                pol.reset(obs, infos)
-        acts = None
-        for name, pol in pols.items():
-            t0 = time.perf_counter()
-            a = pol.act(obs)
-            if k >= warmup:
-                us[name].append(1e6 * (time.perf_counter() - t0))
-            if name == driver:
-                acts = a
+            pol.reset(obs, infos)
+        t0 = time.perf_counter()
+        acts = pol.act(obs)
+        if k >= warmup:
+            us.append(1e6 * (time.perf_counter() - t0))
         obs, *_ = env.step(acts)
-    return {name: np.array(v) for name, v in us.items()}
+    return np.array(us)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--steps", type=int, default=300, help="timed steps per (world, n)")
-    ap.add_argument("--rounds", type=int, default=5, help="interleaved rounds the steps are split into")
+    ap.add_argument("--rounds", type=int, default=5, help="rounds the steps are split into (the policies take turns)")
     ap.add_argument("--warmup", type=int, default=10)
     ap.add_argument("--ns", default="5,10,20")
     ap.add_argument("--dims", default="2,3")
@@ -103,8 +97,11 @@ def main() -> None:
         for n in (int(x) for x in args.ns.split(",")):
             env, pols = _policies(MODULES[d], n, with_torch)
             per = max(1, args.steps // args.rounds)
-            runs = [time_round(env, pols, per, args.warmup, seed=2000 + r) for r in range(args.rounds)]
-            t = {name: np.concatenate([r[name] for r in runs]) for name in pols}
+            t = {name: [] for name in pols}
+            for r in range(args.rounds):  # the policies in turn, each driving the env for a round
+                for name, pol in pols.items():
+                    t[name].append(time_policy(env, pol, per, args.warmup, seed=2000 + r))
+            t = {name: np.concatenate(v) for name, v in t.items()}
             med = {name: float(np.median(v)) for name, v in t.items()}
             torch_cells = (f"{med['torch']:.0f} | {med['torch'] / med['numpy']:.1f}" if with_torch else "– | –")
             row = (f"| {d}D | {n} | {med['numpy']:.0f} | {torch_cells} | {t['held'].mean():.0f} | "
@@ -126,8 +123,8 @@ def main() -> None:
         "re-packs the observations and runs the network at every call (`action_repeat=1`): one batched",
         "pass for all agents; *held* is the compiled PPO as shipped, deciding every `action_repeat`-th",
         "step (mean over steps). STT is `make_policy(\"stt\", env)` timed in the same loop (its own",
-        "benchmark, with the compiled kernel alone, is [stt.md](stt.md)). The policies act in turn on the",
-        "same observations, in interleaved rounds; medians; the ratios are of the same run.",
+        "benchmark, with the compiled kernel alone, is [stt.md](stt.md)). Each policy drives the env; they",
+        "take turns in rounds from the same seeds; medians; the ratios are of the same run.",
         "",
         f"Command: `python benchmarks/ppo_step.py --steps {args.steps} --rounds {args.rounds} --out docs/benchmarks` "
         f"({args.warmup} warm-up steps per round).",

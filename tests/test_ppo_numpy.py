@@ -362,3 +362,23 @@ def test_the_comparison_measures_ppo_where_it_is_refused_by_default():
         pytest.skip("the shipped 2D checkpoint sees obstacles")
     rec = run_job(Job("ppo", 2, 3, "nominal", 0, obstacles=2))
     assert rec["steps"] > 0 and rec["min_clearance_obstacles"] is not None
+
+
+@pytest.mark.parametrize("dim", sorted(SHIPPED))
+def test_agents_that_left_do_not_change_the_others_actions(dim):
+    """A decision for a subset of the agents (the others' episodes ended) gives each of
+    them the bits it gets among all, and holds them as the full set does."""
+    env, obs = _observations(dim, 8, seed=11, env_kw={"sensing_range": 6.0})
+    full, part = PPOPolicy(env, action_repeat=3), PPOPolicy(env, action_repeat=3)
+    o0, infos = env.reset(seed=11)
+    full.reset(o0, infos)
+    part.reset(o0, infos)
+    keep = [a for k, a in enumerate(env.agents) if k % 3 != 1]
+    for step in range(4):
+        a_full = full.act(obs)
+        a_part = part.act({a: obs[a] for a in reversed(keep)})
+        assert list(a_part) == list(reversed(keep))
+        for a in keep:
+            assert np.array_equal(a_part[a], a_full[a]), (step, a)
+        a_part[keep[0]][:] = 99.0  # the caller's copy: the held action is not touched
+    assert not np.any(part.act({a: obs[a] for a in keep})[keep[0]] == 99.0)

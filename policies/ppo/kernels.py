@@ -4,12 +4,12 @@ Plain loops compiled by numba without ``fastmath``: no fused multiply-add
 contraction, no reassociation, no BLAS, and ``exp`` / ``tanh`` computed here
 from +, -, *, /, ``floor`` and ``ldexp`` (all exact or correctly rounded in
 IEEE 754) instead of the C library, whose results may depend on the CPU's
-instruction set. Every
-sum runs in the order the loops state, so the same inputs give the same
-outputs whatever vector width the compiler picks (it may vectorise across
-outputs, never across a sum). Layers run in float32 as trained (weights as
-saved); observations, frames, token distances, the softmax and the action
-map in float64.
+instruction set. Every sum runs in the order the loops state, so the same
+inputs give the same outputs whatever vector width the compiler picks (it may
+vectorise across outputs, never across a sum). Layers run in float32 as trained
+(weights as saved), all rows of a batch through a layer at once (:func:`_gemm`);
+observations, frames, token distances, the softmax and the action map in
+float64. A row's result does not depend on the other rows of its batch.
 
 One call, :func:`policy_act`, takes the env's observations of all live
 agents and returns their actions: re-packing into the network's layout
@@ -70,12 +70,13 @@ _TANH_Q = tuple(_F32(c) for c in (4.89352518554385e-03, 2.26843463243900e-03, 1.
                                   1.19825839466702e-06))
 _EXP_DEGREE = 13   # Taylor remainder (ln2/2)^14 / 14! < 5e-18: float64 accuracy
 _EXP_TAYLOR = tuple(1.0 / math.factorial(k) for k in range(_EXP_DEGREE + 1))  # 1/k!
+_EXP_TAYLOR_F32 = _EXP_TAYLOR[:9]   # degree 8: remainder (ln2/2)^9 / 9! < 3e-10, below float32's 6e-8
 
 
 @njit(**_JIT_INLINE)
-def exp(x):
-    """e^x to a few ulp: x = k ln2 + r, |r| <= ln2 / 2, e^r by its Taylor
-    polynomial of degree ``_EXP_DEGREE`` (Horner), times 2^k."""
+def _exp(x, c):
+    """e^x: x = k ln2 + r, |r| <= ln2 / 2, e^r by the Taylor polynomial of
+    coefficients ``c`` (1/i!, Horner), times 2^k."""
     if x != x:
         return x
     if x < -745.2:
@@ -84,11 +85,23 @@ def exp(x):
         return np.inf
     k = math.floor(x * _INV_LN2 + 0.5)
     r = (x - k * _LN2_HI) - k * _LN2_LO
-    c = _EXP_TAYLOR
-    p = c[_EXP_DEGREE]
-    for i in range(_EXP_DEGREE - 1, -1, -1):
+    deg = len(c) - 1
+    p = c[deg]
+    for i in range(deg - 1, -1, -1):
         p = p * r + c[i]
     return math.ldexp(p, int(k))
+
+
+@njit(**_JIT_INLINE)
+def exp(x):
+    """e^x to a few ulp (degree 13)."""
+    return _exp(x, _EXP_TAYLOR)
+
+
+@njit(**_JIT_INLINE)
+def exp_f32(x):
+    """e^x to 3e-10 relative (degree 8): for results rounded to float32."""
+    return _exp(x, _EXP_TAYLOR_F32)
 
 
 @njit(**_JIT_INLINE)
@@ -141,51 +154,58 @@ def tanh32(v):
 
 
 @njit(**_JIT_INLINE)
-def _accumulate(x, wt, out, idx):
-    """``out[j] += sum_i x_i wt[i, j]`` over the nonzero ``x_i`` in input order. The
-    nonzero inputs are listed first (``idx``), then added eight at a time: the
-    same sum, term by term, as one at a time, with an eighth of the loads and
-    stores of ``out``."""
-    m = 0
-    for i in range(x.shape[0]):
-        idx[m] = i
-        m += x[i] != 0.0
-    n_out = wt.shape[1]
+def _activate(y, b, act):
+    """``y = act(y + b)`` in place."""
+    n_out = y.shape[0]
+    if act == RELU:
+        for j in range(n_out):
+            v = y[j] + b[j]
+            y[j] = v if v > 0.0 else _F32(0.0)
+    elif act == TANH:
+        for j in range(n_out):
+            y[j] = tanh32(y[j] + b[j])
+    else:
+        for j in range(n_out):
+            y[j] = y[j] + b[j]
+
+
+@njit(**_JIT_INLINE)
+def _gemm(X, wt, Y):
+    """``Y[r, j] += sum_i X[r, i] wt[i, j]`` for every row, the terms in input order,
+    eight inputs at a time for all rows before the next eight: one store of ``Y``
+    per eight terms, the rows' chains of additions side by side (independent), the
+    eight weight rows in cache. Skipping zero inputs would give the same bits (adding
+    ``0 * w`` leaves a sum unchanged) but not more speed."""
+    n_in, n_out = wt.shape
     t = 0
-    while t + 8 <= m:
-        i0, i1, i2, i3 = idx[t], idx[t + 1], idx[t + 2], idx[t + 3]
-        i4, i5, i6, i7 = idx[t + 4], idx[t + 5], idx[t + 6], idx[t + 7]
-        x0, x1, x2, x3 = x[i0], x[i1], x[i2], x[i3]
-        x4, x5, x6, x7 = x[i4], x[i5], x[i6], x[i7]
-        for j in range(n_out):
-            out[j] = (((((((out[j] + x0 * wt[i0, j]) + x1 * wt[i1, j]) + x2 * wt[i2, j]) + x3 * wt[i3, j])
-                        + x4 * wt[i4, j]) + x5 * wt[i5, j]) + x6 * wt[i6, j]) + x7 * wt[i7, j]
+    while t + 8 <= n_in:
+        for r in range(X.shape[0]):
+            x0, x1, x2, x3 = X[r, t], X[r, t + 1], X[r, t + 2], X[r, t + 3]
+            x4, x5, x6, x7 = X[r, t + 4], X[r, t + 5], X[r, t + 6], X[r, t + 7]
+            for j in range(n_out):
+                Y[r, j] = (((((((Y[r, j] + x0 * wt[t, j]) + x1 * wt[t + 1, j]) + x2 * wt[t + 2, j])
+                             + x3 * wt[t + 3, j]) + x4 * wt[t + 4, j]) + x5 * wt[t + 5, j])
+                           + x6 * wt[t + 6, j]) + x7 * wt[t + 7, j]
         t += 8
-    while t < m:
-        i0 = idx[t]
-        x0 = x[i0]
-        for j in range(n_out):
-            out[j] = out[j] + x0 * wt[i0, j]
+    while t < n_in:
+        for r in range(X.shape[0]):
+            x0 = X[r, t]
+            for j in range(n_out):
+                Y[r, j] = Y[r, j] + x0 * wt[t, j]
         t += 1
 
 
 @njit(**_JIT_INLINE)
-def _dense(x, wt, b, act, out, idx):
-    """``out = act(sum_i x_i wt[i] + b)``: the inputs' terms in input order, then the bias."""
-    n_out = wt.shape[1]
-    for j in range(n_out):
-        out[j] = 0.0
-    _accumulate(x, wt, out, idx)
-    if act == RELU:
-        for j in range(n_out):
-            v = out[j] + b[j]
-            out[j] = v if v > 0.0 else _F32(0.0)
-    elif act == TANH:
-        for j in range(n_out):
-            out[j] = tanh32(out[j] + b[j])
-    else:
-        for j in range(n_out):
-            out[j] = out[j] + b[j]
+def _batch(X, W, T, slot, act, Y):
+    """``Y[r] = act(X[r] W + b)`` for every row (weights ``slot``, bias ``slot + 1``),
+    all rows at once (:func:`_gemm`)."""
+    for r in range(Y.shape[0]):
+        for j in range(Y.shape[1]):
+            Y[r, j] = 0.0
+    _gemm(X, _mat(W, T, slot), Y)
+    b = _vec(W, T, slot + 1)
+    for r in range(Y.shape[0]):
+        _activate(Y[r], b, act)
 
 
 @njit(**_JIT_INLINE)
@@ -209,16 +229,7 @@ def _token_features(x, off, d, pos_scale, vel_scale, obstacle, feat):
 
 
 @njit(**_JIT_INLINE)
-def _rows(X, W, T, slot, act, Y, idx):
-    """``Y[r] = act(X[r] W + b)`` for every row ``r`` (weights ``slot``, bias ``slot + 1``):
-    layer by layer over the batch, so a layer's weights stay in cache."""
-    wt, b = _mat(W, T, slot), _vec(W, T, slot + 1)
-    for r in range(X.shape[0]):
-        _dense(X[r], wt, b, act, Y[r], idx)
-
-
-@njit(**_JIT_INLINE)
-def _attention_means(X, W, T, I, F, width):
+def _attention_means(X, W, T, I, F):
     """``(B, d)`` float32 mean actions of float64 rows ``X`` ``(B, size)`` in the
     network's layout: SocialAttentionExtractor, then the actor MLP."""
     f32 = np.float32
@@ -228,7 +239,7 @@ def _attention_means(X, W, T, I, F, width):
     E = T[SLOT_OWN_W1, 2]
     hd = E // n_heads
     own, tok = 3 * d + 2, 2 * d + 2
-    idx = np.empty(width, np.int64)
+    n_tok = 1 + n_nbr + n_obs                 # the null key and every slot
     # own block -> q
     own_scale = _vec(W, T, SLOT_OWN_SCALE)
     x_own = np.empty((B, own), f32)
@@ -237,8 +248,8 @@ def _attention_means(X, W, T, I, F, width):
             x_own[r, i] = f32(X[r, i]) * own_scale[i]
     hidden = np.empty((B, E), f32)
     q = np.empty((B, E), f32)
-    _rows(x_own, W, T, SLOT_OWN_W0, RELU, hidden, idx)
-    _rows(hidden, W, T, SLOT_OWN_W1, RELU, q, idx)
+    _batch(x_own, W, T, SLOT_OWN_W0, RELU, hidden)
+    _batch(hidden, W, T, SLOT_OWN_W1, RELU, q)
     # the unmasked tokens of every row, neighbours then obstacles, each in slot order
     n_keys = np.ones(B, np.int64)             # the null key first
     groups = ((0, n_nbr, SLOT_NBR_W0), (n_nbr, n_nbr + n_obs, SLOT_OBS_W0))
@@ -249,7 +260,7 @@ def _attention_means(X, W, T, I, F, width):
             for slot in range(lo, hi):
                 if X[r, own + slot * tok + tok - 1] > 0.5:
                     count[g] += 1
-    keys = np.empty((B, 1 + n_nbr + n_obs, E), f32)
+    keys = np.empty((B, n_tok, E), f32)
     null = _vec(W, T, SLOT_NULL)
     for r in range(B):
         for j in range(E):
@@ -268,61 +279,81 @@ def _attention_means(X, W, T, I, F, width):
                     c += 1
         h1 = np.empty((count[g], E), f32)
         out = np.empty((count[g], E), f32)
-        _rows(feats, W, T, first, RELU, h1, idx)
-        _rows(h1, W, T, first + 2, RELU, out, idx)
+        _batch(feats, W, T, first, RELU, h1)
+        _batch(h1, W, T, first + 2, RELU, out)
         for t in range(count[g]):
             r = owner[t]
             for j in range(E):
                 keys[r, n_keys[r], j] = out[t, j]
             n_keys[r] += 1
-    # u_h = W_k,h^T (W_q,h q + b_q,h): the query folded into each head's key weights
+    # u_h = W_k,h^T (W_q,h q + b_q,h): the query folded into each head's key weights.
+    # Per-head blocks are laid out (head, row, ...) so every operand is C-contiguous
+    # (numba vectorises loops over contiguous rows only).
     qp = np.empty((B, E), f32)
-    _rows(q, W, T, SLOT_WQ, IDENTITY, qp, idx)
+    _batch(q, W, T, SLOT_WQ, IDENTITY, qp)
+    qp_h = np.empty((n_heads, B, hd), f32)
+    for h in range(n_heads):
+        for r in range(B):
+            for k in range(hd):
+                qp_h[h, r, k] = qp[r, h * hd + k]
     wk = _mat(W, T, SLOT_WK)  # torch's (out, in): rows h hd .. (h + 1) hd are head h's
-    wv, bv = _mat(W, T, SLOT_WV), _vec(W, T, SLOT_BV)   # wv: head h's (E, hd) in rows h E .. (h + 1) E
-    u = np.empty((n_heads, E), f32)
-    u_t = np.empty((E, n_heads), f32)
-    no_bias = np.zeros(n_heads, f32)
-    score = np.empty((1 + n_nbr + n_obs, n_heads), f32)
-    weight = np.empty((n_heads, 1 + n_nbr + n_obs), f32)
-    kbar = np.empty(E, f32)
-    feature = np.empty((B, 2 * E), f32)
+    u = np.zeros((n_heads, B, E), f32)
+    for h in range(n_heads):
+        _gemm(qp_h[h], wk[h * hd: (h + 1) * hd], u[h])
+    # per row: every key's score in every head (keys_t: the keys as columns), the
+    # softmax of the scaled scores (float64) over the row's keys, the heads' weighted keys
+    keys_t = np.zeros((E, n_tok), f32)
+    u_r = np.empty((n_heads, E), f32)
+    score = np.empty((n_heads, n_tok), f32)
+    weight = np.empty((n_heads, n_tok), f32)
+    e = np.empty(n_tok)
+    kbar_r = np.empty((n_heads, E), f32)
+    kbar = np.empty((n_heads, B, E), f32)
     scale = 1.0 / math.sqrt(hd)
     for r in range(B):
         nk = n_keys[r]
+        for slot in range(nk):   # columns past nk keep an earlier row's keys: their scores are not read
+            for j in range(E):
+                keys_t[j, slot] = keys[r, slot, j]
+        for h in range(n_heads):
+            for j in range(E):
+                u_r[h, j] = u[h, r, j]
+        score[:, :] = 0.0
+        _gemm(u_r, keys_t, score)
+        for h in range(n_heads):
+            top = -np.inf
+            for slot in range(nk):
+                top = max(top, np.float64(score[h, slot]) * scale)
+            total = 0.0
+            for slot in range(nk):
+                e[slot] = exp_f32(np.float64(score[h, slot]) * scale - top)
+                total += e[slot]
+            for slot in range(nk):
+                weight[h, slot] = f32(e[slot] / total)
+        kbar_r[:, :] = 0.0
+        _gemm(weight[:, :nk], keys[r, :nk], kbar_r)
+        for h in range(n_heads):
+            for j in range(E):
+                kbar[h, r, j] = kbar_r[h, j]
+    # feature = [q, o], o = each head's value of its weighted key (the output projection
+    # is folded into the first actor layer), then the actor MLP and the mean
+    wv, bv = _mat(W, T, SLOT_WV), _vec(W, T, SLOT_BV)   # wv: head h's (E, hd) in rows h E .. (h + 1) E
+    o = np.zeros((n_heads, B, hd), f32)
+    for h in range(n_heads):
+        _gemm(kbar[h], wv[h * E: (h + 1) * E], o[h])
+    feature = np.empty((B, 2 * E), f32)
+    for r in range(B):
         for j in range(E):
             feature[r, j] = q[r, j]
         for h in range(n_heads):
-            for j in range(E):
-                u[h, j] = 0.0
-            _accumulate(qp[r, h * hd: (h + 1) * hd], wk[h * hd: (h + 1) * hd], u[h], idx)
-            for j in range(E):
-                u_t[j, h] = u[h, j]
-        # every key's score in every head: key . u_h
-        for slot in range(nk):
-            _dense(keys[r, slot], u_t, no_bias, IDENTITY, score[slot], idx)
-        for h in range(n_heads):
-            # softmax of the scaled scores (float64), the head's value of the weighted keys
-            top = -np.inf
-            for slot in range(nk):
-                top = max(top, np.float64(score[slot, h]) * scale)
-            total = 0.0
-            for slot in range(nk):
-                total += exp(np.float64(score[slot, h]) * scale - top)
-            for slot in range(nk):
-                weight[h, slot] = f32(exp(np.float64(score[slot, h]) * scale - top) / total)
-            for j in range(E):
-                kbar[j] = 0.0
-            _accumulate(weight[h, :nk], keys[r, :nk], kbar, idx)
-            _dense(kbar, wv[h * E: (h + 1) * E], bv[h * hd: (h + 1) * hd], IDENTITY,
-                   feature[r, E + h * hd: E + (h + 1) * hd], idx)
-    # feature = [q, o] (the output projection is folded into the first actor layer), the actor MLP
+            for k in range(hd):
+                feature[r, E + h * hd + k] = o[h, r, k] + bv[h * hd + k]
     n_layers, act = I[I_LAYERS], I[I_ACT]
     cur = feature
     for layer in range(n_layers + 1):
         slot = SLOT_LAYERS + 2 * layer
         nxt = np.empty((B, T[slot, 2]), f32)
-        _rows(cur, W, T, slot, act if layer < n_layers else IDENTITY, nxt, idx)
+        _batch(cur, W, T, slot, act if layer < n_layers else IDENTITY, nxt)
         cur = nxt
     return cur
 
@@ -341,9 +372,6 @@ def policy_act(obs, src, dst, vectors, R, high, noise, W, T, I, F):
     B = obs.shape[0]
     d = I[I_DIM]
     size = int(F[2])
-    width = size
-    for k in range(T.shape[0]):
-        width = max(width, T[k, 1], T[k, 2])
     X = np.zeros((B, size))
     v = np.empty(d)
     for b in range(B):
@@ -359,13 +387,12 @@ def policy_act(obs, src, dst, vectors, R, high, noise, W, T, I, F):
                         acc = acc + R[b, i, j] * v[j]
                     X[b, start + i] = acc
     if I[I_KIND] == KIND_ATTENTION:
-        mean = _attention_means(X, W, T, I, F, width)
+        mean = _attention_means(X, W, T, I, F)
     else:
         cur = X.astype(np.float32)
-        idx = np.empty(width, np.int64)
         for layer in range(I[I_LAYERS]):
             nxt = np.empty((B, T[2 * layer, 2]), np.float32)
-            _rows(cur, W, T, 2 * layer, I[I_ACT] if layer < I[I_LAYERS] - 1 else IDENTITY, nxt, idx)
+            _batch(cur, W, T, 2 * layer, I[I_ACT] if layer < I[I_LAYERS] - 1 else IDENTITY, nxt)
             cur = nxt
         mean = cur
     out = np.empty((B, d), np.float32)

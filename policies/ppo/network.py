@@ -104,6 +104,7 @@ class ActorNetwork:
                  kernels.I_LAYERS, kernels.I_ACT]] = ints
         self._I[kernels.I_MAP] = kernels.MAP_TANH if self.meta["action"] == "tanh" else kernels.MAP_CLIP
         self._F = np.array([*floats, self.obs_size], np.float64)
+        self._flag_cache: dict = {}
         self.log_std = np.asarray(self.arrays["log_std"], np.float64) if "log_std" in self.arrays else None
 
     # --- construction -----------------------------------------------------
@@ -180,15 +181,22 @@ class ActorNetwork:
         ``high`` ``(B, d)`` the agents' bounds (default 1); ``noise`` added to the mean."""
         obs = np.ascontiguousarray(np.atleast_2d(obs), np.float64)
         B, d = obs.shape[0], self.action_dim
-        I = self._I.copy()
-        I[kernels.I_NORMALIZE] = bool(normalize)
-        I[kernels.I_FRAME] = R is not None
+        I = self._flags(bool(normalize), R is not None)
         R = np.zeros((B, d, d)) if R is None else np.ascontiguousarray(R, np.float64)
         high = np.ones((B, d)) if high is None else np.ascontiguousarray(high, np.float64)
         noise = np.zeros((B, d)) if noise is None else np.ascontiguousarray(noise, np.float64)
         vectors = np.zeros(0, np.int64) if vectors is None else np.asarray(vectors, np.int64)
         return kernels.policy_act(obs, np.asarray(src, np.int64), np.asarray(dst, np.int64), vectors,
                                   R, high, noise, self.W, self.T, I, self._F)
+
+    def _flags(self, normalize: bool, frame: bool) -> np.ndarray:
+        """The integer parameters of :func:`~policies.ppo.kernels.policy_act` with these flags (cached)."""
+        key = (normalize, frame)
+        if key not in self._flag_cache:
+            I = self._I.copy()
+            I[kernels.I_NORMALIZE], I[kernels.I_FRAME] = normalize, frame
+            self._flag_cache[key] = I
+        return self._flag_cache[key]
 
     def mean(self, obs) -> np.ndarray:
         """``(B, action_dim)`` float32 mean actions (the network's raw output) of

@@ -247,6 +247,8 @@ class PPOPolicy(TaskPolicy):
     def _fix_frames(self, obs: dict) -> None:
         """Target-aligned frame of every agent not seen yet this episode (from its first
         observation), kept by agent and in ``self._frame_rows`` (row = agent index)."""
+        if len(self._frames) == len(self.agents):
+            return
         new = [a for a in obs if a not in self._frames]
         if self.frame == "target" and new:
             R = target_rotations(self.layout, np.stack([obs[a] for a in new]))  # own block: any layout
@@ -265,9 +267,9 @@ class PPOPolicy(TaskPolicy):
         raw = np.asarray(raw, np.float64).reshape(len(batch), -1)
         return np.clip(raw, -1.0, 1.0) if self.normalize_actions else raw
 
-    def _decide(self, rows: list, obs: dict, stacked: np.ndarray) -> np.ndarray:
-        """``(B, d)`` float32 world-frame actions of the agents of index ``rows``
-        (observations ``stacked`` in their order): one batched pass."""
+    def _decide(self, rows, obs: dict, stacked: np.ndarray) -> np.ndarray:
+        """``(B, d)`` float32 world-frame actions of the agents of index ``rows`` (a list,
+        or a slice of all; observations ``stacked`` in their order): one batched pass."""
         high = self._high_rows[rows]
         R = None
         if self.frame == "target":
@@ -291,9 +293,13 @@ class PPOPolicy(TaskPolicy):
     def act(self, obs: dict) -> dict:
         stacked = self.check(obs)  # (B, size) in the order of obs
         agents = list(obs)
-        rows = [self._index[a] for a in agents]
+        # the agents' rows of the per-agent arrays: all of them (a slice, no copy) or a list
+        rows = slice(None) if agents == self.agents else [self._index[a] for a in agents]
         if self._count % self.action_repeat == 0 or not self._holds[rows].all():
-            self._held[rows] = self._decide(rows, obs, stacked)
+            held = self._decide(rows, obs, stacked)   # a new array: the caller may keep its rows
+            self._held[rows] = held
             self._holds[rows] = True
+        else:
+            held = self._held[rows]                   # a copy, likewise
         self._count += 1
-        return dict(zip(agents, self._held[rows]))  # rows of a fresh copy: the caller may keep them
+        return dict(zip(agents, held))
