@@ -27,6 +27,8 @@ every instant and every stage; it does not depend on the step size.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import validation as check
@@ -92,10 +94,18 @@ def check_disturbance(w_max: float) -> float:
     return check.nonnegative("disturbance", w_max)
 
 
+def disturbance_rate_bound(w_max: float, dim: int) -> float:
+    """A bound on ||dw_z/dt|| of :class:`Disturbance`: each component's waves have
+    amplitudes summing to 1 and frequencies <= OMEGA_MAX, so |d raw_i/dt| <= OMEGA_MAX,
+    and the radial clip to w_max is 1-Lipschitz: OMEGA_MAX sqrt(dim) w_max."""
+    return Disturbance.OMEGA_MAX * math.sqrt(dim) * float(w_max)
+
+
 class Disturbance:
     """Bounded, step-size-independent disturbance w_z(t), one per agent and stage."""
 
     N_WAVES = 3
+    OMEGA_MAX = 3.0      # rad/s: the fastest wave (disturbance_rate_bound)
 
     def __init__(self, n: int, dim: int, order: int, w_max: float,
                  rng: np.random.Generator | None = None):
@@ -107,7 +117,7 @@ class Disturbance:
         assert rng is not None, "a disturbance needs the env's RNG"
         amp = rng.uniform(0.2, 1.0, size=self.shape + (self.N_WAVES,))
         self.amp = amp / amp.sum(axis=-1, keepdims=True)
-        self.omega = rng.uniform(0.3, 3.0, size=self.shape + (self.N_WAVES,))
+        self.omega = rng.uniform(0.3, self.OMEGA_MAX, size=self.shape + (self.N_WAVES,))
         self.phase = rng.uniform(0.0, 2 * np.pi, size=self.shape + (self.N_WAVES,))
 
     def __call__(self, t: float) -> np.ndarray:

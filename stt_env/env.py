@@ -20,7 +20,7 @@ from pettingzoo import ParallelEnv
 
 from . import scenarios
 from . import validation as check
-from .dynamics import Disturbance, Dynamics, check_disturbance, check_dynamics
+from .dynamics import Disturbance, Dynamics, check_disturbance, check_dynamics, disturbance_rate_bound
 from . import fused
 from .monitor import TRASMonitor
 from .sensing import Geometry, ObsLayout, sense
@@ -400,14 +400,16 @@ class NavEnv(ParallelEnv):
     def known_bounds(self) -> dict:
         """The bounds of the dynamics assumptions a policy may know (never f, g, w):
         ``g_min`` (Assumption 2: lambda_min of g's symmetric part; 1 when nominal),
-        ``f_max`` (sup ||f||; 0 when nominal) and ``w_max`` (sup ||w_z(t)||).
+        ``f_max`` (sup ||f||; 0 when nominal), ``w_max`` (sup ||w_z(t)||) and
+        ``w_rate_max`` (sup ||dw_z/dt||, :func:`stt_env.dynamics.disturbance_rate_bound`).
         The randomized drift bounds each component by the f_max keyword, so its
         norm bound is f_max sqrt(dim)."""
         randomized = self.dynamics_kind == "randomized"
         f_norm = float(self.dynamics_params["f_max"]) * math.sqrt(self.dim)
         return {"g_min": float(self.dynamics_params["g_min"]) if randomized else 1.0,
                 "f_max": f_norm if randomized else 0.0,
-                "w_max": self.w_max}
+                "w_max": self.w_max,
+                "w_rate_max": disturbance_rate_bound(self.w_max, self.dim)}
 
     def _action_array(self, actions) -> tuple[np.ndarray, np.ndarray]:
         """Stack, check and clip the actions; raises before any state changes.

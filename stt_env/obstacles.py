@@ -58,6 +58,40 @@ class ObstacleSet:
                          np.where(self.kind == self.ORBIT, np.abs(self.omega) * self.orbit_radius, 0.0))
         return float(speed.max()) if speed.size else 0.0
 
+    @property
+    def max_radius(self) -> float:
+        """The largest obstacle radius (0 with none)."""
+        return float(self.radius.max()) if self.radius.size else 0.0
+
+    def narrowest_static_gap(self, wider_than: float, up_to: float) -> float:
+        """The narrowest surface-to-surface gap between two static obstacles that is
+        wider than ``wider_than`` (narrower gaps, touching and overlapping balls are
+        walls nothing passes), at most ``up_to`` (wider ones constrain nobody) and
+        open (its middle lies in no other static obstacle); inf when there is none.
+        Pairs come from a uniform grid: O(m) for walls."""
+        from .spatial import pairs_within
+
+        static = np.nonzero(self.kind == self.STATIC)[0]
+        if static.size < 2:
+            return float("inf")
+        pts = np.ascontiguousarray(self.p0[static], dtype=float)
+        rad = self.radius[static]
+        rows, idx, dist = pairs_within(pts, pts, 2.0 * float(rad.max()) + up_to, unique=True)
+        gaps = dist - rad[rows] - rad[idx]
+        keep = (gaps > wider_than) & (gaps <= up_to)
+        rows, idx, dist, gaps = rows[keep], idx[keep], dist[keep], gaps[keep]
+        if not gaps.size:
+            return float("inf")
+        # a passage is open: the middle of the gap lies in no other static obstacle
+        # (two balls of a wall with one between them are no passage)
+        unit = (pts[idx] - pts[rows]) / dist[:, None]
+        middle = pts[rows] + (rad[rows] + 0.5 * gaps)[:, None] * unit
+        m_rows, m_idx, m_dist = pairs_within(np.ascontiguousarray(middle), pts, float(rad.max()))
+        blocked = np.zeros(gaps.size, dtype=bool)
+        blocked[m_rows[m_dist < rad[m_idx]]] = True
+        gaps = gaps[~blocked]
+        return float(gaps.min()) if gaps.size else float("inf")
+
     @classmethod
     def empty(cls, dim: int) -> "ObstacleSet":
         return cls.build(dim, [])

@@ -25,6 +25,7 @@ import reprlib
 import numpy as np
 
 from . import validation as check
+from .dynamics import disturbance_rate_bound
 from .feasibility import min_prescribed_time
 from .obstacles import ObstacleSet
 from .task import Task, validate_task
@@ -248,11 +249,26 @@ def _pair_targets(rng, start):
 MAX_LAYOUT_TRIES = 50  # random_swap redraws a layout without room for its obstacles this often
 
 
-def _random_swap_starts(rng, n, dim, layout, spacing, radius_range, side_range):
+OBSTACLE_SHARE = 1.0 / 16.0   # random_swap: moving obstacles fill this share of their ball
+
+
+def obstacle_ball(n_obstacles, obstacle_radius, dim):
+    """Radius of the central ball random_swap's orbiting obstacles stay in: the
+    obstacles' volume is OBSTACLE_SHARE of it, so a tube meets a field of moving
+    obstacles, not a wall of them (with 8 obstacles of 0.4 m in 2D: 2.0 m)."""
+    if n_obstacles == 0:
+        return 0.0
+    return obstacle_radius * (1.0 + (n_obstacles / OBSTACLE_SHARE) ** (1.0 / dim))
+
+
+def _random_swap_starts(rng, n, dim, layout, spacing, radius_range, side_range, clear=0.0):
     """random_swap's start points: a ring of random radius (2D ``ring``), a disc
-    (2D ``disc``) or a cube of random side (3D)."""
+    (2D ``disc``) or a cube of random side (3D). ``clear`` > 0 keeps them that far
+    from the centre: the ring's radius is at least ``clear``, and disc or cube points
+    are pushed radially out by it (p -> p + clear p/|p|, which never brings two
+    points closer)."""
     if dim == 2 and layout == "ring":
-        lo = max(3.0, n * spacing / (2 * np.pi))
+        lo = max(3.0, n * spacing / (2 * np.pi), clear)
         rlo, rhi = radius_range if radius_range is not None else (lo, 1.5 * lo)
         R = rng.uniform(rlo, rhi)
         ang = 2 * np.pi * np.arange(n) / n + rng.uniform(0, 2 * np.pi)
@@ -260,11 +276,16 @@ def _random_swap_starts(rng, n, dim, layout, spacing, radius_range, side_range):
     if dim == 2:
         lo = max(3.0, 1.2 * spacing * np.sqrt(n))  # disc radius for ~1/3 packing
         rlo, rhi = radius_range if radius_range is not None else (lo, 1.5 * lo)
-        return _random_points(rng, n, dim, 2 * rng.uniform(rlo, rhi), spacing, shape="ball",
-                              keyword="radius_range")
-    lo = max(6.0, 1.8 * spacing * n ** (1 / 3))
-    slo, shi = side_range if side_range is not None else (lo, 1.5 * lo)
-    return _random_points(rng, n, dim, rng.uniform(slo, shi), spacing, keyword="side_range")
+        pts = _random_points(rng, n, dim, 2 * rng.uniform(rlo, rhi), spacing, shape="ball",
+                             keyword="radius_range")
+    else:
+        lo = max(6.0, 1.8 * spacing * n ** (1 / 3))
+        slo, shi = side_range if side_range is not None else (lo, 1.5 * lo)
+        pts = _random_points(rng, n, dim, rng.uniform(slo, shi), spacing, keyword="side_range")
+    if clear > 0.0:
+        norm = np.linalg.norm(pts, axis=1, keepdims=True)
+        pts = pts + clear * pts / np.maximum(norm, 1e-12)
+    return pts
 
 
 def _random_swap(rng, dim=2, n_agents=5, radius_range=None, side_range=None, ball_radius=0.5,
@@ -277,7 +298,9 @@ def _random_swap(rng, dim=2, n_agents=5, radius_range=None, side_range=None, bal
     agents pairwise instead of sending everyone through the centre.
     Default prescribed time: common t_c = 2 * travel / speed (at least 5 s);
     default social indices uniform in [0.1, 0.9]; optional orbiting obstacles
-    about the centre, on orbits that never reach the start or target balls."""
+    about the centre, on orbits inside a central ball sized so that they fill
+    1/16 of it (``obstacle_ball``), which the starts and targets keep clear of
+    (unless ``radius_range`` / ``side_range`` fix the layout's size)."""
     n = _n_agents(n_agents)
     check.choice("layout", layout, ("ring", "disc"))
     check.choice("swap", swap, ("antipodal", "pairs"))
@@ -290,12 +313,15 @@ def _random_swap(rng, dim=2, n_agents=5, radius_range=None, side_range=None, bal
     n_obstacles = check.integer("n_obstacles", n_obstacles, 0, check.MAX_OBSTACLES)
     obstacle_radius = check.positive("obstacle_radius", obstacle_radius)
     spacing = 2 * ball_radius + 0.6  # centre spacing that keeps balls apart
-    # Obstacles orbit strictly inside the inner ring of starts / targets, with
-    # clearance: a random layout with a start near the centre leaves no room, and
-    # is redrawn (at most MAX_LAYOUT_TRIES times; a layout that had room at the
-    # first draw is the one drawn before this retry existed).
+    # Obstacles orbit inside a central ball (obstacle_ball) that the starts keep
+    # clear of, with clearance; a layout whose starts still leave no room (given
+    # radius_range or side_range) is redrawn at most MAX_LAYOUT_TRIES times.
+    ball = obstacle_ball(n_obstacles, obstacle_radius, dim)
+    clear = ball + ball_radius + 0.5 if n_obstacles and radius_range is None \
+        and side_range is None else 0.0
     for _ in range(MAX_LAYOUT_TRIES):
-        start = _random_swap_starts(rng, n, dim, layout, spacing, radius_range, side_range)
+        start = _random_swap_starts(rng, n, dim, layout, spacing, radius_range, side_range,
+                                    clear)
         inner = np.linalg.norm(start, axis=1).min() - ball_radius - obstacle_radius - 0.5
         if n_obstacles == 0 or inner > 0.5:
             break
@@ -305,8 +331,9 @@ def _random_swap(rng, dim=2, n_agents=5, radius_range=None, side_range=None, bal
                          f"{'radius_range' if dim == 2 else 'side_range'}")
     target = -start if swap == "antipodal" else _pair_targets(rng, start)
     specs = []
+    reach = min(inner, ball - obstacle_radius) if n_obstacles else 0.0
     for _ in range(n_obstacles):
-        orbit = rng.uniform(0.3, 1.0) * inner
+        orbit = rng.uniform(0.3, 1.0) * reach
         spec = dict(kind="orbit", centre=np.zeros(dim), orbit_radius=orbit,
                     omega=rng.choice([-1, 1]) * speed * 0.5 / max(orbit, 1e-9),
                     phase=rng.uniform(0, 2 * np.pi), radius=obstacle_radius)
@@ -484,6 +511,8 @@ def specs(name: str, dim: int | None = None, rng: np.random.Generator | int | No
     for the feasible default t_c, as the env does."""
     task = make(name, dim, rng, known_bounds=known_bounds, **kw)
     bounds = {key: float(v) for key, v in (known_bounds or {}).items()}
+    if "w_rate_max" not in bounds:          # as the env publishes it
+        bounds["w_rate_max"] = disturbance_rate_bound(bounds.get("w_max", 0.0), task.dim)
     return [task.agent_spec(k, dt, **bounds) for k in range(task.n_agents)]
 
 

@@ -42,7 +42,11 @@ class TaskSpec(TypedDict):
     g_min: float                # known bounds (Assumption 2; 1 / 0 / 0 when nominal)
     f_max: float                # sup ||f||
     w_max: float                # sup ||w_z(t)||
+    w_rate_max: float           # sup ||dw_z/dt||
     obstacle_speed: float       # bound on every obstacle's speed
+    obstacle_radius: float      # the largest obstacle radius (0 without obstacles)
+    static_gap: float           # the narrowest passage between static obstacles (inf: none)
+    obstacle_coverage: float    # moving obstacles' share of the workspace (area / volume)
 
 
 @dataclass
@@ -66,13 +70,14 @@ class Task:
     bounds: np.ndarray | None = None  # (2, dim) arena box [lo, hi] or None
     walls: bool = False  # physical arena walls (2D world only)
     meta: dict = field(default_factory=dict)  # scenario parameters, for reports
+    _facts: dict | None = field(default=None, repr=False, compare=False)
 
     @property
     def n_agents(self) -> int:
         return int(self.start.shape[0])
 
     def agent_spec(self, k: int, dt: float, *, g_min: float = 1.0, f_max: float = 0.0,
-                   w_max: float = 0.0) -> TaskSpec:
+                   w_max: float = 0.0, w_rate_max: float = 0.0) -> TaskSpec:
         """The per-agent spec a policy may read (``env.unwrapped.task_spec(agent)``).
 
         ``g_min``, ``f_max`` and ``w_max`` are the *known bounds* of the unknown
@@ -102,8 +107,33 @@ class Task:
             "g_min": float(g_min),
             "f_max": float(f_max),
             "w_max": float(w_max),
+            "w_rate_max": float(w_rate_max),
             "obstacle_speed": self.obstacles.max_speed,
+            **self.obstacle_facts(),
         }
+
+    def obstacle_facts(self) -> dict:
+        """What the obstacles are, as numbers a controller may check itself against
+        (computed once per task): ``obstacle_radius`` the largest radius;
+        ``static_gap`` the narrowest gap between static obstacles that a body could
+        pass (wider than the smallest body's diameter, at most twice the widest
+        start or target ball; inf when there is none); ``obstacle_coverage`` the
+        moving obstacles' share of the workspace, their area (2D) or volume (3D)
+        over that of the box around every start and target ball."""
+        if self._facts is None:
+            obs = self.obstacles
+            widest = float(max(self.start_radius.max(), self.target_radius.max()))
+            balls = np.concatenate([self.start, self.target])
+            box = np.ptp(balls, axis=0) + 2.0 * widest
+            moving = obs.radius[obs.kind != ObstacleSet.STATIC]
+            unit = np.pi if self.dim == 2 else 4.0 * np.pi / 3.0
+            self._facts = {
+                "obstacle_radius": obs.max_radius,
+                "static_gap": obs.narrowest_static_gap(2.0 * float(self.body_radius.min()),
+                                                       4.0 * widest),
+                "obstacle_coverage": float(unit * np.sum(moving ** self.dim) / np.prod(box)),
+            }
+        return dict(self._facts)
 
 
 def _pairs_closer_than(points: np.ndarray, radii: np.ndarray):

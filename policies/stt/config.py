@@ -56,6 +56,10 @@ class STTConfig:
                   + w_max (the correction's disturbance slack, docs/decisions.md #12).
     feedforward   stage 1 adds the tube velocity to its reference (docs/decisions.md #12);
                   False: the paper's r2 = -kappa1 eps (y - c).
+    landing_reserve  the tubes land on their targets at (1 - landing_reserve) t_c
+                  (eq. goal with that prescribed time), so a tube held back by
+                  avoidance on the way still is inside its target at t_c (Theorem 1
+                  (i)); 0: at t_c, as the paper (the presets). The auto rule: 0.15.
     """
 
     h1: Any = None
@@ -81,12 +85,13 @@ class STTConfig:
     tube_accel: Any = None
     velocity_cap: Any = None
     feedforward: bool = True
+    landing_reserve: float = 0.0
 
     # ------------------------------------------------------------------
     def resolve(self, tasks: Sequence[Mapping[str, Any]]) -> "STTConfig":
         """Copy with every per-agent field as a float array (n,) (or (n, d))."""
         n = len(tasks)
-        t_c = np.array([float(task["t_c"]) for task in tasks])
+        t_c = self.landing_times(tasks)
         order = np.array([int(task.get("order", 1)) for task in tasks])
         values = {}
         rule = None
@@ -113,6 +118,12 @@ class STTConfig:
             values["nu"] = 50.0 / values["r_max"]          # docs/decisions.md #7
         return dataclasses.replace(self, **values)
 
+    def landing_times(self, tasks: Sequence[Mapping[str, Any]]) -> np.ndarray:
+        """When the tubes land on their targets: (1 - landing_reserve) t_c (eq. goal)."""
+        if not 0.0 <= self.landing_reserve < 1.0:
+            raise ValueError(f"landing_reserve must lie in [0, 1), got {self.landing_reserve!r}")
+        return (1.0 - self.landing_reserve) * np.array([float(tk["t_c"]) for tk in tasks])
+
     def tube_params(self, tasks: Sequence[Mapping[str, Any]]):
         """``TubeParams`` for these tasks (targets eta, t_c, s from the tasks)."""
         from .tubes import TubeParams
@@ -121,7 +132,7 @@ class STTConfig:
         speed, accel = self.tube_limits(tasks)
         return TubeParams(
             target=np.array([np.asarray(tk["target"], float) for tk in tasks]),
-            t_c=[float(tk["t_c"]) for tk in tasks],
+            t_c=self.landing_times(tasks),
             social=[float(tk["social"]) for tk in tasks],
             h1=cfg.h1, h2=cfg.h2, h3=cfg.h3, hhat2=cfg.hhat2, hhat3=cfg.hhat3,
             r_min=cfg.r_min, r_max=cfg.r_max, nu=cfg.nu, b=cfg.b,
@@ -139,8 +150,8 @@ class STTConfig:
         # order 2's speed cap scales with the longest travel of the team: a tube with a
         # short travel pushed around the crowd needs the others' speed to make up time
         span = np.full(n, b["distance"].max())
-        speed, accel = tube_limits(b["order"], span, b["t_c"], b["u_max"], b["g_min"],
-                                   b["f_max"], b["w_max"])
+        speed, accel = tube_limits(b["order"], span, self.landing_times(tasks), b["u_max"],
+                                   b["g_min"], b["f_max"], b["w_max"])
         if self.tube_speed is not None:
             speed = np.broadcast_to(np.asarray(self.tube_speed, float), (n,)).copy()
         if self.tube_accel is not None:
@@ -225,6 +236,8 @@ class STTConfig:
 
         * r_max,k = min(d_S,k, d_T,k, half the smallest start separation of k,
           half the smallest target separation of k)  -> Assumption 3 holds.
+        * r_min at most PASSAGE_FILL x half the task's narrowest static gap
+          (``static_gap``), so the tube fits through it.
         * nu = 50 / r_max (docs/decisions.md #7).
         * margin_k = ln(1 + N)/nu_k with N = plausible simultaneous neighbours
           (6 agents in 2D, 12 in 3D, + 2 obstacles): eq. rad_sol can sit that
@@ -266,6 +279,11 @@ class STTConfig:
             raise ValueError("auto rule: r_max must exceed body radius + ln(1+N)/nu "
                              "(Assumption 3 with r_min > body radius)")
         r_min = rho + margin + 0.5 * room
+        # a tube must fit the narrowest passage between static obstacles (eq. m_obs:
+        # its centre keeps r_min from every surface): at most PASSAGE_FILL of it,
+        # never below the body and the smooth-min margin (feasibility refuses that)
+        gap = np.array([float(tk.get("static_gap", np.inf)) for tk in tasks])
+        r_min = np.maximum(np.minimum(r_min, 0.5 * PASSAGE_FILL * gap), rho + 1.01 * margin)
         v_goal = np.maximum(1.5 / t_c * np.linalg.norm(starts - targets, axis=1), 1e-3 * r_max)
         g = 0.25 * (r_max - r_min)
         alpha = 1.0 / (r_min + g) - 1.0 / r_max
@@ -274,14 +292,16 @@ class STTConfig:
         beta = 1.0 / pair_distance - 1.0 / (2.0 * r_max)
         hhat2 = 2.0 * v_goal * (2.0 * g) ** 3 / (0.5 * beta * pair_distance)
         return cls(h1=None, h2=h2, h3=h2, hhat2=hhat2, hhat3=hhat2, r_min=r_min, r_max=r_max,
-                   nu=nu, b=0.5)
+                   nu=nu, b=0.5, landing_reserve=AUTO_LANDING_RESERVE)
 
 
 def known_bounds(tasks: Sequence[Mapping[str, Any]]) -> dict:
-    """Per-agent arrays of what the tasks publish about the actuators and the unknown
-    dynamics: order, u_max (the smallest action bound: ||u|| <= u_max fits the box),
-    g_min, f_max, w_max (Assumption 2 and the disturbance bound; nominal when
-    absent), body radius rho, travel distance ||eta - s||, t_c, obstacle speed."""
+    """Per-agent arrays of what the tasks publish about the actuators, the unknown
+    dynamics and the obstacles: order, u_max (the smallest action bound: ||u|| <= u_max
+    fits the box), g_min, f_max, w_max, w_rate_max (Assumption 2 and the disturbance
+    bounds; nominal when absent), body radius rho, travel distance ||eta - s||, t_c,
+    dt, sensing range, the obstacles' speed bound, largest radius, narrowest static
+    gap and coverage (stt_env.task.Task.obstacle_facts)."""
     def col(key, default):
         return np.array([float(tk.get(key, default)) for tk in tasks])
 
@@ -292,8 +312,12 @@ def known_bounds(tasks: Sequence[Mapping[str, Any]]) -> dict:
                                               - np.asarray(tk["start"], float))) for tk in tasks])
     return {"order": np.array([int(tk.get("order", 1)) for tk in tasks]), "u_max": u_max,
             "g_min": col("g_min", 1.0), "f_max": col("f_max", 0.0), "w_max": col("w_max", 0.0),
+            "w_rate_max": col("w_rate_max", 0.0),
             "rho": col("body_radius", 0.0), "distance": distance, "t_c": col("t_c", np.inf),
-            "obstacle_speed": col("obstacle_speed", 0.0), "dt": col("dt", 0.02)}
+            "obstacle_speed": col("obstacle_speed", 0.0), "dt": col("dt", 0.02),
+            "obstacle_radius": col("obstacle_radius", 0.0), "static_gap": col("static_gap", np.inf),
+            "obstacle_coverage": col("obstacle_coverage", 0.0),
+            "sensing_range": col("sensing_range", np.inf)}
 
 
 def guaranteed(bounds: dict) -> np.ndarray:
@@ -302,6 +326,9 @@ def guaranteed(bounds: dict) -> np.ndarray:
     return np.maximum(authority(bounds["u_max"], bounds["g_min"], bounds["f_max"],
                                 bounds["w_max"]), 0.0)
 
+
+PASSAGE_FILL = 0.9            # the auto rule's smallest tube fills at most this of the narrowest gap
+AUTO_LANDING_RESERVE = 0.15   # the auto rule's tubes land at 0.85 t_c (STTConfig.landing_reserve)
 
 # discrete-time loop gains per step: G dt at the normalised error 1/2
 INNER_GAIN_DT = 0.2      # order-2 velocity loop (nominal g = I)

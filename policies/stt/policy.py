@@ -271,7 +271,7 @@ class STTPolicy:
         present, views, y, x2, obstacles = self._observed(obs)
         t0 = 0.0
         if "time_to_go" in views and present:
-            t0 = float(self.params.t_c[present[0]] - views["time_to_go"][0].reshape(-1)[0])
+            t0 = float(tasks[present[0]]["t_c"]) - float(views["time_to_go"][0].reshape(-1)[0])
             t0 = round(t0 / self.dt) * self.dt
         self.system = TubeSystem(self.params, starts, t0, cfg.substeps)
         self.t_start = t0
@@ -324,12 +324,12 @@ class STTPolicy:
             V[slot] = pad(value)
         # columns of pos, vel, obs_rel_pos, obs_radius, obs_mask in an observation
         probe = self._unpack_batch(np.arange(obs_size, dtype=np.float64)[None, :])
-        names = ["pos", "vel"] + (["obs_rel_pos", "obs_radius", "obs_mask"]
+        names = ["pos", "vel"] + (["obs_rel_pos", "obs_rel_vel", "obs_radius", "obs_mask"]
                                   if "obs_radius" in probe else [])
         cols = np.concatenate(
             [np.asarray(probe[key][0], dtype=np.float64).reshape(-1) for key in names]
         ).round().astype(np.int64)
-        slots = (cols.size - 2 * dim) // (dim + 2)
+        slots = (cols.size - 2 * dim) // (2 * dim + 2)
         # one float and one int workspace (kernels.workspace_layout); the attributes
         # below are views into them, so the compiled step reads and writes them in place
         layout = kernels.workspace_layout(n, slots, cols.size)
@@ -354,6 +354,7 @@ class STTPolicy:
         f[kernels.F_SKIN] = 0.5 * float(params.r_max.max())
         f[kernels.F_USE_GRID] = float(kernels.use_grid_for(n))
         region(kernels.W_REF, n, 3)[:] = self._k_centres
+        region(kernels.W_YIELD, n)[:] = -1.0         # nobody yields (kernels.break_deadlocks)
         self._k_rows[:] = np.arange(n)
         self._k_rows_all = True          # rows hold 0..n-1 (the env's usual dict)
         iregion(kernels.I_COLS)[:] = cols

@@ -70,27 +70,32 @@ SLIDE_TOL = K.SLIDE_TOL
 class Obstacles:
     """Per-agent sensed obstacles: balls ``B(o_j, r_o,j)`` (paper Assumption 2).
 
-    positions (n, M, d), radii (n, M), mask (n, M) bool (True = slot used).
+    positions (n, M, d), radii (n, M), mask (n, M) bool (True = slot used),
+    velocities (n, M, d) as observed (None: at rest). The tube filter predicts an
+    obstacle's position over the env step from its velocity (docs/decisions.md #3).
     """
 
     positions: np.ndarray
     radii: np.ndarray
     mask: np.ndarray
+    velocities: np.ndarray | None = None
 
     @classmethod
     def empty(cls, n: int, dim: int) -> "Obstacles":
         return cls(np.zeros((n, 0, dim)), np.zeros((n, 0)), np.zeros((n, 0), dtype=bool))
 
     @classmethod
-    def shared(cls, positions, radii, n: int) -> "Obstacles":
-        """The same obstacle list (m, d), (m,) seen by all ``n`` agents."""
+    def shared(cls, positions, radii, n: int, velocities=None) -> "Obstacles":
+        """The same obstacle list (m, d), (m,) (velocities (m, d)) seen by all ``n`` agents."""
         positions = np.asarray(positions, dtype=float)
         radii = np.asarray(radii, dtype=float).reshape(-1)
         m, dim = positions.shape
+        vel = None if velocities is None else np.broadcast_to(
+            np.asarray(velocities, dtype=float), (n, m, dim)).copy()
         return cls(
             np.broadcast_to(positions, (n, m, dim)).copy(),
             np.broadcast_to(radii, (n, m)).copy(),
-            np.ones((n, m), dtype=bool),
+            np.ones((n, m), dtype=bool), vel,
         )
 
     @property
@@ -219,7 +224,9 @@ def _vec(a, n):
 
 
 def _obstacle_arrays(obstacles: Obstacles):
-    return (K.pad3(obstacles.positions), _f64(obstacles.radii),
+    vel = obstacles.velocities
+    vel = np.zeros_like(obstacles.positions, dtype=float) if vel is None else vel
+    return (K.pad3(obstacles.positions), K.pad3(vel), _f64(obstacles.radii),
             np.ascontiguousarray(obstacles.mask, dtype=np.bool_))
 
 
@@ -446,11 +453,11 @@ def step_tubes(centres, t: float, dt: float, params: TubeParams, obstacles: Obst
     c = K.pad3(np.array(centres, dtype=float))
     tv = K.pad3(np.zeros_like(c[:, :params.dim]) if velocities is None
                 else np.array(velocities, dtype=float))
-    obs_pos, obs_rad, obs_mask = _obstacle_arrays(obstacles)
+    obs_pos, obs_vel, obs_rad, obs_mask = _obstacle_arrays(obstacles)
     capped, violations, min_obs, min_agents = K.step_tubes_kernel(
         c, tv, float(t), float(dt), int(substeps), params._packed, params._target3, params.dim,
         bool(params.literal_sif), bool(params.hold_after_arrival), float(params.gap_fraction),
-        obs_pos, obs_rad, obs_mask, _skin(params), _use_grid(neighbour_search, params.n))
+        obs_pos, obs_vel, obs_rad, obs_mask, _skin(params), _use_grid(neighbour_search, params.n))
     return c[:, :params.dim].copy(), StepReport(capped, int(violations), float(min_obs),
                                                 float(min_agents), tv[:, :params.dim].copy())
 
@@ -458,7 +465,7 @@ def step_tubes(centres, t: float, dt: float, params: TubeParams, obstacles: Obst
 def tube_radii_at(centres, t: float, params: TubeParams, obstacles: Obstacles,
                   neighbour_search: str = "auto"):
     """Radii r(t) of all tubes for these centres (eq. rad_sol), without a Geometry."""
-    obs_pos, obs_rad, obs_mask = _obstacle_arrays(obstacles)
+    obs_pos, _, obs_rad, obs_mask = _obstacle_arrays(obstacles)
     return K.radii_kernel(K.pad3(centres), float(t), params._packed, params.dim,
                           bool(params.literal_sif), obs_pos, obs_rad, obs_mask,
                           _use_grid(neighbour_search, params.n))

@@ -53,34 +53,34 @@ from __future__ import annotations
 # one namespace for the callers (kernels.policy_step, kernels.P_TC, ...); each file
 # holds one concern (docs/architecture.md)
 from .layout import (  # noqa: F401
-    ACCEL_PASSES, C_BRAKE, C_FF, C_SLACK, C_K1, C_K2, C_ORDER, C_RHO, C_ULIM, C_VLIM, F_LEFT_FUNNEL,
-    F_LEFT_TUBE, F_OVERSHOOT, F_SATURATED, GRID_MIN_AGENTS, INF, LIMITER_PASSES, NAN, NC, NP,
+    FILTER_SWEEPS, C_BRAKE, C_FF, C_SLACK, C_K1, C_K2, C_ORDER, C_RHO, C_ULIM, C_VLIM, F_LEFT_FUNNEL,
+    F_LEFT_TUBE, F_OVERSHOOT, F_SATURATED, GRID_MIN_AGENTS, INF, NAN, NC, NP,
     NS, P_ACAP, P_B, P_FLOOR, P_H1, P_H2, P_H3, P_HH2, P_HH3, P_LOGS, P_MAXSTEP, P_NU, P_RMAX,
-    P_RMIN, P_S, P_TC, P_VCAP, P_VTUBE, SLIDE_TOL, S_ACCEL_RATIO, S_ANY_CAPPED, S_ANY_LEFT,
+    P_RMIN, P_S, P_TC, P_VCAP, P_VTUBE, REACH_LEAD, SLIDE_TOL, STALL_TIME, TIE_SHARE, S_ACCEL_RATIO, S_ANY_CAPPED, S_ANY_LEFT,
     S_ANY_SAT, S_CAPPED_STEPS, S_LEFT_STEPS, S_MAX_RATIO, S_MIN_OBS_GAP, S_MIN_RADIUS,
     S_MIN_TUBE_GAP, S_REBUILDS, S_SAT_STEPS, S_SPEED_RATIO, S_STEPS, S_STILL_MAX, S_VIOL,
     S_VIOL_TOTAL, S_WORST_ACCEL_RATIO, S_WORST_OBS_GAP, S_WORST_RADIUS, S_WORST_RATIO,
-    S_WORST_SPEED_RATIO, S_WORST_TUBE_GAP, pack_tube_params, pad3, reset_episode_scalars,
+    S_WORST_SPEED_RATIO, S_WORST_TUBE_GAP, S_FILTER_SOFT, S_FILTER_HARD, pack_tube_params, pad3, reset_episode_scalars,
     use_grid_for)
 from .scalar import (  # noqa: F401
-    accel_within_limiter, agent_dprime, agent_gap, agent_term, closing_allowance, goal_braking,
-    goal_factor, goal_gain, log_decay, near_agent, near_obstacle, obstacle_gap, obstacle_term,
-    pair_share, project_closing, radius_from_exponents, rate_limit, sif_weight, slide_sign,
-    speed_scale, step_cap, tangential, unit_or_axis)
+    agent_dprime, agent_gap, agent_term, goal_braking, goal_factor, goal_gain, log_decay,
+    near_agent, near_obstacle, obstacle_gap, obstacle_term, pair_share, radius_from_exponents,
+    sif_weight, slide_sign, speed_scale, tangential, unit_or_axis)
 from .control import (  # noqa: F401
     add_feedforward, box_scale, brake_correction, control_rows, funnel, funnel_decayed, stage1,
     stage2_coord, stage2_norm_limit, transformed)
 from .grid import (  # noqa: F401
     build_grid, build_neighbour_list, list_still_valid, min_pair_gap)
 from .advance import (  # noqa: F401
-    advance_tubes, control_kernel, radii_from_list, radii_kernel, scratch_size, sif_weights,
-    step_tubes_kernel)
+    advance_tubes, break_deadlocks, control_kernel, list_reach, outgrew_list, pair_allowance, radii_from_list,
+    radii_kernel, scratch_size, sif_weights, step_tubes_kernel, sub_step_bound, tube_reach)
+from .lp import LP_FEASIBLE, LP_HARD, LP_SOFT, filter_velocity, filter_velocity_array  # noqa: F401
 from .step import (  # noqa: F401
     F_BUILT, F_DELTA, F_DIM, F_DT, F_HOLD, F_LITERAL, F_SKIN, F_SUBSTEPS, F_T, F_TCTRL, F_THETA,
     F_USE_GRID, HEADER, I_COLS, I_PTR, I_ROWS, NF, NI, NO, NOS, NV, NW, OS_BODY, OS_RADII,
     OS_RATIO, O_ACTION, O_CENTRES, O_FF, O_R2, O_SCRATCH, V_HIGH, V_LOW, V_MU, V_P, V_Q,
     V_TARGET, W_C, W_CTRL, W_FPAR, W_OPOS, W_ORAD, W_OSC, W_OV, W_P, W_REF, W_SCAL, W_SCRATCH,
-    W_STILL, W_TV, W_V, W_X2, W_Y, policy_step, workspace_layout)
+    W_OVEL, W_SREF, W_STILL, W_TV, W_V, W_YIELD, W_X2, W_Y, policy_step, workspace_layout)
 from .arrays import (  # noqa: F401
     box_kernel, dprime_kernel, funnel_kernel, goal_step_kernel,
     log_weights_kernel, neighbourhoods_kernel, radii_geometry_kernel,

@@ -1,4 +1,4 @@
-"""Whole-system kernels: the tube advance (eq. cen_dynamic, goal flow, caps, limiter), radii, control rows."""
+"""Whole-system kernels: the tube advance (eq. cen_dynamic, goal flow, caps, velocity filter), radii, control rows."""
 from __future__ import annotations
 
 import math
@@ -6,13 +6,15 @@ import math
 import numpy as np
 from numba import njit
 
-from .layout import (INF, NAN, P_ACAP, P_B, P_FLOOR, P_H1, P_H2, P_H3, P_HH2, P_HH3, P_LOGS, P_MAXSTEP, P_NU,
-                     P_RMAX, P_RMIN, P_S, P_TC, P_VCAP, P_VTUBE, _JIT, _JIT_INLINE)
-from .scalar import (accel_within_limiter, agent_dprime, agent_gap, agent_term, closing_allowance, goal_braking,
-                     goal_factor, log_decay, near_agent, near_obstacle, obstacle_gap, obstacle_term, pair_share,
-                     project_closing, radius_from_exponents, rate_limit, sif_weight, speed_scale, unit_or_axis)
+from .layout import (FILTER_SWEEPS, INF, STALL_TIME, TIE_SHARE, NAN, P_ACAP, P_B, P_FLOOR, P_H1, P_H2, P_H3, P_HH2, P_HH3, P_LOGS,
+                     P_MAXSTEP, P_NU, P_RMAX, P_RMIN, P_S, P_TC, P_VCAP, P_VTUBE, REACH_LEAD, _JIT,
+                     _JIT_INLINE)
+from .scalar import (agent_dprime, agent_gap, agent_term, goal_braking, goal_factor, log_decay, near_agent,
+                     near_obstacle, obstacle_gap, obstacle_term, pair_share, radius_from_exponents, sif_weight,
+                     speed_scale, unit_or_axis)
 from .control import control_rows
 from .grid import _dist, build_neighbour_list, list_still_valid, min_pair_gap
+from .lp import LP_FEASIBLE, LP_HARD, filter_fallback, filter_velocity
 
 
 # ==========================================================================
@@ -32,15 +34,32 @@ def _log_weights(P, t, lw, ld, w):
     sif_weights(P[:, P_S], P[:, P_LOGS], P[:, P_TC], P[:, P_B], t, lw, ld, w)
 
 
+@njit(**_JIT_INLINE)
+def pair_phi(literal, P, k, l, w, lw, ld, yield_to):
+    """phi^(k,l) of eq. SIF (pair_share) with the deadlock tie-break
+    (docs/decisions.md #14): while tube k yields to l (``yield_to[k] == l``, set by
+    ``break_deadlocks``) its share is at least 1 - TIE_SHARE, while l yields to k at
+    most TIE_SHARE; the shares still add up to one (Theorem 1 (iii) needs no more)."""
+    phi = pair_share(literal, P[k, P_S], P[l, P_S], w[k], w[l], lw[k], lw[l], ld[k])
+    if yield_to[k] == l:
+        return max(phi, 1.0 - TIE_SHARE)
+    if yield_to[l] == k:
+        return min(phi, TIE_SHARE)
+    return phi
+
+
 @njit(**_JIT)
 def scratch_size(n, slots):
-    """Floats of scratch radii_from_list and advance_tubes carve (one after the other)."""
-    return 11 * n + 4 * slots + 5 * (n + slots) + (n + slots + 1)
+    """Floats of scratch radii_from_list and advance_tubes carve (one after the other):
+    three weight vectors, five (n, 3) blocks, five flag/size vectors, the obstacle
+    geometry and two row tables of the velocity filter (slots + n + 1 rows each)."""
+    rows = slots + n + 1
+    return 3 * n + 15 * n + 5 * n + 4 * slots + 8 * rows + (n + slots + 1)
 
 
 @njit(**_JIT)
 def radii_from_list(c, t, P, dim, literal, obs_pos, obs_rad, obs_mask, ptr, idx, radii,
-                    scratch):
+                    scratch, yield_to):
     """Closed-form radii of all tubes at time t (eq. rad_sol), neighbours from the list.
     ``scratch``: >= scratch_size(n, slots) floats (no allocation per call)."""
     n = c.shape[0]
@@ -69,34 +88,426 @@ def radii_from_list(c, t, P, dim, literal, obs_pos, obs_rad, obs_mask, ptr, idx,
             l = idx[s]
             dist = _dist(c, k, l)
             if near_agent(dist, r_max_k, P[l, P_RMAX]):
-                phi = pair_share(literal, P[k, P_S], P[l, P_S], w[k], w[l], lw[k], lw[l], ld[k])
+                phi = pair_phi(literal, P, k, l, w, lw, ld, yield_to)
                 exps[m] = -nu * agent_dprime(dist, P[k, P_RMIN], P[l, P_RMIN], r_max_k,
                                              P[l, P_RMAX], phi)
                 m += 1
         radii[k] = radius_from_exponents(exps, m, nu, P[k, P_FLOOR])
 
 
+# --------------------------------------------------------------------------
+# the tube advance in stages: paper flow, reach of the neighbour list, velocity filter
+# --------------------------------------------------------------------------
+@njit(**_JIT_INLINE)
+def sub_step_bound(P, k, speed, h):
+    """Largest displacement tube k can make in one sub-step of length h when its speed
+    is at most ``speed`` (order 2; its acceleration cap a bounds the change) or its
+    speed cap (order 1): min(max_step, (speed + a h) h) or min(max_step, v_cap h)."""
+    a = P[k, P_ACAP]
+    if a < INF:
+        return min(P[k, P_MAXSTEP], (speed + a * h) * h)
+    return min(P[k, P_MAXSTEP], P[k, P_VTUBE] * h)
+
+
+@njit(**_JIT_INLINE)
+def pair_allowance(gap, theta, h, brake):
+    """Largest closing of a barrier gap in one sub-step (docs/decisions.md #3): theta of
+    the gap, and no faster than the speed sqrt(2 theta brake gap) from which
+    deceleration ``brake`` stops within theta of the gap (theta brake: the braking
+    planned with a margin of 1/theta on the cap); a crossed margin (gap < 0) must open
+    again by theta of its depth."""
+    if gap <= 0.0:
+        return theta * gap
+    allow = theta * gap
+    if brake < INF:
+        reach = h * math.sqrt(2.0 * theta * brake * gap)
+        if reach < allow:
+            allow = reach
+    return allow
+
+
+@njit(**_JIT_INLINE)
+def own_allowance(gap, theta, h, a_k, a_l, phi):
+    """Tube k's part of a pair's allowance (pair_allowance) while its neighbour is not
+    placed yet: 1 - phi_kl of the theta part (eq. SIF: the more altruistic tube closes
+    less), and of the braking part what its own cap can brake: both tubes at their
+    parts must be able to stop together, which holds for any gap only when the gap
+    is split by braking capability, a_k / (a_k + a_l) (docs/decisions.md #3).
+    The two parts add up to at most the pair's allowance."""
+    if gap <= 0.0:
+        return (1.0 - phi) * theta * gap
+    allow = (1.0 - phi) * theta * gap
+    if a_k < INF:
+        reach = h * a_k * math.sqrt(2.0 * theta * gap / (a_k + a_l))
+        if reach < allow:
+            allow = reach
+    return allow
+
+
+@njit(**_JIT_INLINE)
+def tube_reach(P, k, speed, theta, h):
+    """How far beyond r_min tube k's neighbour list must look (docs/decisions.md #3): no
+    pair farther apart than the two reaches can bind the filter within one sub-step
+    while the tubes are no faster than ``speed`` -- theta times the gap covers the
+    sub-step bounds, and the braking speed sqrt(2 theta a gap) the speeds (a pair's bound
+    splits into per-tube terms: (U_k + U_l)^2 / (a_k + a_l) <= U_k^2/a_k + U_l^2/a_l).
+    At least r_max - r_min, the reach of eq. neighborhood."""
+    u = sub_step_bound(P, k, speed, h)
+    e = max(P[k, P_RMAX] - P[k, P_RMIN], u / theta)
+    a = P[k, P_ACAP]
+    if a < INF:
+        v = speed + a * h
+        e = max(e, v * v / (2.0 * theta * a))
+    return P[k, P_RMIN] + e
+
+
+@njit(**_JIT_INLINE)
+def list_reach(P, tv, theta, h, sref, reach):
+    """Per tube, the speed its neighbour list allows for (its speed now plus
+    REACH_LEAD s of its acceleration cap; order 1: its speed cap) into ``sref``, and
+    the reach (tube_reach) into ``reach``: a list built with these reaches holds every
+    pair the velocity filter can need until some tube outgrows its speed
+    (outgrew_list) or moves more than skin / 2."""
+    for k in range(P.shape[0]):
+        v = math.sqrt(tv[k, 0] ** 2 + tv[k, 1] ** 2 + tv[k, 2] ** 2)
+        sref[k] = v + P[k, P_ACAP] * REACH_LEAD if P[k, P_ACAP] < INF else 0.0
+        reach[k] = tube_reach(P, k, sref[k], theta, h)
+
+
+@njit(**_JIT_INLINE)
+def outgrew_list(P, tv, sref, h):
+    """True when some order-2 tube may become faster within the next sub-step than
+    the speed its neighbour list was built for (list_reach)."""
+    for k in range(P.shape[0]):
+        if P[k, P_ACAP] < INF:
+            v = math.sqrt(tv[k, 0] ** 2 + tv[k, 1] ** 2 + tv[k, 2] ** 2)
+            if v + P[k, P_ACAP] * h > sref[k]:
+                return True
+    return False
+
+
+@njit(**_JIT_INLINE)
+def sweep_time(P, k, r_o):
+    """How long tube k needs to get clear of an obstacle of radius r_o it is beside: to
+    move r_o + r_min sideways at its speed cap, and for order 2 also from rest at its
+    acceleration cap (docs/decisions.md #3: the look-ahead of the obstacle rows)."""
+    d = r_o + P[k, P_RMIN]
+    span = d / P[k, P_VTUBE] if P[k, P_VTUBE] < INF else 0.0
+    a = P[k, P_ACAP]
+    if a < INF:
+        span = max(span, math.sqrt(2.0 * d / a))
+    return span
+
+
+@njit(**_JIT_INLINE)
+def obstacle_at(k, j, obs_pos, obs_vel, age):
+    """Where obstacle slot j of agent k is ``age`` seconds after it was observed, for
+    its observed velocity (docs/decisions.md #3)."""
+    return (obs_pos[k, j, 0] + age * obs_vel[k, j, 0], obs_pos[k, j, 1] + age * obs_vel[k, j, 1],
+            obs_pos[k, j, 2] + age * obs_vel[k, j, 2])
+
+
+@njit(**_JIT_INLINE)
+def passing_direction(gx, gy, gz, g_norm, speed, obs_vel, k, j):
+    """The velocity relative to obstacle j with which tube k would head for its goal
+    at its speed cap: v_cap (eta - c)/|eta - c| - v_j (the unit goal direction when
+    the speed cap is unbounded). The sense of the obstacle's tangential term turns
+    towards it (slide_sign): a tube passes a moving obstacle behind it."""
+    if g_norm <= 0.0:
+        return 0.0, 0.0, 0.0
+    if not speed < INF:
+        return gx / g_norm, gy / g_norm, gz / g_norm
+    f = speed / g_norm
+    return (f * gx - obs_vel[k, j, 0], f * gy - obs_vel[k, j, 1], f * gz - obs_vel[k, j, 2])
+
+
+@njit(**_JIT_INLINE)
+def paper_flow(k, c, t_i, age, h, P, target, dim, literal, hold, obs_pos, obs_vel, obs_rad,
+               obs_mask, ptr, idx, lw, ld, w, factor, yield_to):
+    """Desired displacement of tube k over one sub-step: the repulsion of eq.
+    cen_dynamic at the sub-step start (avoidance capped at max_avoid_speed), then the
+    exact goal flow of eq. goal (decision 2), or after t_c the way back onto eta
+    still yielding to the pushes (decision 11); order 2 then brakes onto eta
+    (goal_braking, decision 9). Returns (dx, dy, dz, braked)."""
+    slots = obs_rad.shape[1]
+    ckx, cky, ckz = c[k, 0], c[k, 1], c[k, 2]
+    r_min_k = P[k, P_RMIN]
+    r_max_k = P[k, P_RMAX]
+    floor = P[k, P_FLOOR]
+    gx = target[k, 0] - ckx
+    gy = target[k, 1] - cky
+    gz = target[k, 2] - ckz
+    g_norm = math.sqrt(gx * gx + gy * gy + gz * gz)
+    fx = 0.0
+    fy = 0.0
+    fz = 0.0
+    # the near obstacles' common normal, weighted by their switches alpha_j: sliding
+    # along it keeps clear of all of them together (a tube in the dip between two
+    # touching wall balls slides along the wall, not into it)
+    nx = 0.0
+    ny = 0.0
+    nz = 0.0
+    for j in range(slots):
+        if not obs_mask[k, j]:
+            continue
+        ox, oy, oz = obstacle_at(k, j, obs_pos, obs_vel, age)
+        dist = math.sqrt((ckx - ox) ** 2 + (cky - oy) ** 2 + (ckz - oz) ** 2)
+        if near_obstacle(dist, obs_rad[k, j], r_max_k):
+            ux, uy, uz = unit_or_axis(ckx - ox, cky - oy, ckz - oz, dist)
+            surface = max(dist - obs_rad[k, j], floor)
+            weight = 1.0 / surface - 1.0 / r_max_k
+            nx += weight * ux
+            ny += weight * uy
+            nz += weight * uz
+    n_len = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if n_len > 0.0:
+        nx, ny, nz = nx / n_len, ny / n_len, nz / n_len
+    for j in range(slots):                                   # obstacles
+        if not obs_mask[k, j]:
+            continue
+        ox, oy, oz = obstacle_at(k, j, obs_pos, obs_vel, age)
+        dx = ckx - ox
+        dy = cky - oy
+        dz = ckz - oz
+        dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if near_obstacle(dist, obs_rad[k, j], r_max_k):
+            ux, uy, uz = unit_or_axis(dx, dy, dz, dist)
+            # pass the obstacle on the side the tube's way to the goal, relative to the
+            # obstacle, takes: goal direction at the speed cap less the obstacle's
+            # velocity (a static obstacle: the goal's side), along the common normal's
+            # tangent plane (decision 4; for one obstacle the same sense)
+            px, py, pz = passing_direction(gx, gy, gz, g_norm, P[k, P_VTUBE], obs_vel, k, j)
+            along = px * nx + py * ny + pz * nz
+            px, py, pz = px - along * nx, py - along * ny, pz - along * nz
+            ax, ay, az = obstacle_term(ux, uy, uz, dist, obs_rad[k, j], r_min_k, r_max_k,
+                                       floor, P[k, P_H2], P[k, P_H3], px, py, pz,
+                                       math.sqrt(px * px + py * py + pz * pz), dim)
+            fx += ax
+            fy += ay
+            fz += az
+    arrived = hold and not t_i < P[k, P_TC]
+    for s in range(ptr[k], ptr[k + 1]):                      # neighbours
+        l = idx[s]
+        dist = _dist(c, k, l)
+        if near_agent(dist, r_max_k, P[l, P_RMAX]):
+            share = 0.0
+            if not arrived:
+                share = pair_phi(literal, P, k, l, w, lw, ld, yield_to)
+            ux, uy, uz = unit_or_axis(ckx - c[l, 0], cky - c[l, 1], ckz - c[l, 2], dist)
+            ax, ay, az = agent_term(ux, uy, uz, dist, r_min_k, P[l, P_RMIN], r_max_k,
+                                    P[l, P_RMAX], floor, P[k, P_HH2], P[k, P_HH3], share, dim)
+            fx += ax
+            fy += ay
+            fz += az
+    sc = speed_scale(math.sqrt(fx * fx + fy * fy + fz * fz), P[k, P_VCAP])
+    px = ckx + h * (fx * sc)
+    py = cky + h * (fy * sc)
+    pz = ckz + h * (fz * sc)
+    if yield_to[k] >= 0.0:
+        # a tube that yields (break_deadlocks) gives way: instead of its goal it backs
+        # off (the filter slides it along whatever it meets on the way)
+        l = int(yield_to[k])
+        away = _dist(c, k, l)
+        ux, uy, uz = unit_or_axis(-gx, -gy, -gz, g_norm)
+        # back the way it came (away from its goal), at its speed cap while the two are
+        # close, down to 0 where they stop being neighbours (eq. neighborhood): out of
+        # the way, then it waits
+        r_min_kl = r_min_k + P[l, P_RMIN]
+        closeness = 1.0 - (away - r_min_kl) / (r_max_k + P[l, P_RMAX] - r_min_kl)
+        closeness = min(max(closeness, 0.0), 1.0)
+        speed = P[k, P_VTUBE] if P[k, P_VTUBE] < INF else P[k, P_VCAP]
+        back = h * speed * closeness
+        dx = px - ckx + back * ux
+        dy = py - cky + back * uy
+        dz = pz - ckz + back * uz
+    else:
+        # Lie splitting: the pushes, then the exact goal flow (decision 2) carries the
+        # pushed point, Delta = (eta - c)(1 - factor) + (p - c) factor; after t_c the
+        # way back onto eta (decision 11). The goal's part is capped at the tube's
+        # speed, like the pushes, so that near t_c or late it cannot drown them (a
+        # tube in the dip between two wall balls would stall there)
+        if not t_i < P[k, P_TC]:
+            pull, keep = 1.0, 1.0
+        else:
+            pull, keep = 1.0 - factor, factor
+        cap = h * (P[k, P_VTUBE] if P[k, P_VTUBE] < INF else P[k, P_VCAP])
+        goal = pull * g_norm
+        if goal > cap:
+            pull *= cap / goal
+        dx = pull * gx + keep * (px - ckx)
+        dy = pull * gy + keep * (py - cky)
+        dz = pull * gz + keep * (pz - ckz)
+    return goal_braking(dx, dy, dz, gx, gy, gz, h, P[k, P_ACAP])
+
+
+@njit(**_JIT_INLINE)
+def filter_rows(k, c, age, h, theta, P, obs_pos, obs_vel, obs_rad, obs_mask, ptr, idx, delta,
+                forced, relative, lw, ld, w, literal, bound, rows, yield_to):
+    """The half-spaces n . Delta >= b of tube k's velocity filter (decision 3), in the
+    order hard (obstacles), the speed-cut slot (a row that always holds), soft
+    (neighbours). Rows that no displacement of length <= ``bound`` can violate are
+    left out.
+
+    Obstacle j (eq. m_obs margin), at its position predicted from its observed
+    velocity v_j (``age`` s after it was observed), takes no part: the tube alone keeps
+    the gap's allowance, n . (Delta - v_j h) >= -allowance, and it keeps it to the
+    obstacle's whole path over the next ``sweep_time`` (a capsule, convex: the row
+    still bounds the true gap), so that it leaves a gap two obstacles are closing
+    while it still can. Neighbour l (eq. m_agent margin):
+    tube k may close by its own part of the pair's allowance (own_allowance; the two
+    parts add up to the pair's); in a repair (``relative``) a neighbour that broke
+    its part (``forced``: pushed by an obstacle) leaves k the rest of the pair's
+    allowance, n . Delta >= n . Delta_l - allowance, which may mean giving way.
+    Returns (rows used, hard rows)."""
+    slots = obs_rad.shape[1]
+    ckx, cky, ckz = c[k, 0], c[k, 1], c[k, 2]
+    a_k = P[k, P_ACAP]
+    r_min_k = P[k, P_RMIN]
+    m = 0
+    for j in range(slots):
+        if not obs_mask[k, j]:
+            continue
+        ox, oy, oz = obstacle_at(k, j, obs_pos, obs_vel, age)
+        vx, vy, vz = obs_vel[k, j, 0], obs_vel[k, j, 1], obs_vel[k, j, 2]
+        # the obstacle's path over the time the tube needs to get past it: a capsule
+        # from o to o + v T; its point nearest the tube
+        span = sweep_time(P, k, obs_rad[k, j])
+        v2 = vx * vx + vy * vy + vz * vz
+        f = 0.0
+        if v2 > 0.0:
+            f = ((ckx - ox) * vx + (cky - oy) * vy + (ckz - oz) * vz) / (v2 * span)
+            f = min(max(f, 0.0), 1.0)
+        dx = ckx - (ox + f * span * vx)
+        dy = cky - (oy + f * span * vy)
+        dz = ckz - (oz + f * span * vz)
+        dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+        ux, uy, uz = unit_or_axis(dx, dy, dz, dist)
+        gap = obstacle_gap(dist, obs_rad[k, j], r_min_k)
+        b = h * (ux * vx + uy * vy + uz * vz) - pair_allowance(gap, theta, h, a_k)
+        if b > -bound:
+            rows[m, 0] = ux
+            rows[m, 1] = uy
+            rows[m, 2] = uz
+            rows[m, 3] = b
+            m += 1
+    hard = m + 1
+    rows[m, 0] = 1.0                     # the speed-cut slot (order 2), off for now
+    rows[m, 1] = 0.0
+    rows[m, 2] = 0.0
+    rows[m, 3] = -INF
+    m += 1
+    for s in range(ptr[k], ptr[k + 1]):
+        l = idx[s]
+        dist = _dist(c, k, l)
+        gap = agent_gap(dist, r_min_k, P[l, P_RMIN])
+        allow = pair_allowance(gap, theta, h, a_k + P[l, P_ACAP])
+        ux, uy, uz = unit_or_axis(ckx - c[l, 0], cky - c[l, 1], ckz - c[l, 2], dist)
+        if relative and forced[l] > 0.5:
+            b = ux * delta[l, 0] + uy * delta[l, 1] + uz * delta[l, 2] - allow
+        else:
+            phi = pair_phi(literal, P, k, l, w, lw, ld, yield_to)
+            b = -own_allowance(gap, theta, h, a_k, P[l, P_ACAP], phi)
+        if b > -bound:
+            rows[m, 0] = ux
+            rows[m, 1] = uy
+            rows[m, 2] = uz
+            rows[m, 3] = b
+            m += 1
+    return m, hard
+
+
+@njit(**_JIT_INLINE)
+def solve_tube(k, c, tv, age, h, theta, P, obs_pos, obs_vel, obs_rad, obs_mask, ptr, idx, dd,
+               delta, forced, relative, lw, ld, w, literal, dim, rows, work, yield_to):
+    """Tube k's displacement over one sub-step: the one closest to the paper's flow
+    ``dd[k]`` that meets the filter rows (filter_rows) inside the tube's own ball --
+    its speed cap (order 1) or its acceleration cap about its last velocity (order 2,
+    whose speed cap then enters as a cut through the hard rows). A hard row the ball
+    cannot meet (an obstacle that needs more than the caps allow) wins over the caps:
+    the ball grows to the robot's whole authority (twice the caps), and if that is not
+    enough either, the obstacle rows are met as nearly as the ball allows (safety first;
+    decision 9 reports the excess).
+    Writes delta[k]; returns (the filter status lp.LP_*, whether the ball had to grow)."""
+    a_k = P[k, P_ACAP]
+    if a_k < INF:
+        ox, oy, oz = tv[k, 0] * h, tv[k, 1] * h, tv[k, 2] * h
+        radius = a_k * h * h
+        speed = math.sqrt(tv[k, 0] ** 2 + tv[k, 1] ** 2 + tv[k, 2] ** 2)
+        cap = min(P[k, P_MAXSTEP], P[k, P_VTUBE] * h)
+    else:
+        ox, oy, oz = 0.0, 0.0, 0.0
+        radius = min(P[k, P_MAXSTEP], P[k, P_VTUBE] * h)
+        speed = 0.0
+        cap = radius
+    dx, dy, dz = dd[k, 0], dd[k, 1], dd[k, 2]
+    status = LP_HARD
+    emergency = False
+    x, y, z = dx, dy, dz
+    for grow in range(2):                # the ball x 1, then x 2 (the robot's whole authority)
+        bound = math.sqrt(ox * ox + oy * oy + oz * oz) + radius
+        m, hard = filter_rows(k, c, age, h, theta, P, obs_pos, obs_vel, obs_rad, obs_mask, ptr,
+                              idx, delta, forced, relative, lw, ld, w, literal, bound, rows,
+                              yield_to)
+        status, x, y, z = filter_velocity(rows, m, hard, ox, oy, oz, radius, dx, dy, dz, dim,
+                                          work)
+        if a_k < INF and status != LP_HARD:
+            for cut in range(2):         # the speed cap of order 2, as a cut at the result
+                length = math.sqrt(x * x + y * y + z * z)
+                if length <= cap * (1.0 + 1e-9):
+                    break
+                slot = hard - 1
+                rows[slot, 0] = -x / length
+                rows[slot, 1] = -y / length
+                rows[slot, 2] = -z / length
+                rows[slot, 3] = -cap
+                s2, x2, y2, z2 = filter_velocity(rows, m, hard, ox, oy, oz, radius, dx, dy,
+                                                 dz, dim, work)
+                if s2 == LP_HARD:        # the obstacles need more speed: they win
+                    break
+                status, x, y, z = s2, x2, y2, z2
+        if status != LP_HARD:
+            break
+        emergency = True
+        if grow == 0:
+            radius *= 2.0
+            continue
+        # no displacement within the robot's authority meets every obstacle row: the
+        # one whose largest violation of any row, obstacle or neighbour, is least (a
+        # crossed margin still leaves the radius of eq. rad_sol its room, r_min)
+        x, y, z = filter_fallback(rows, m, ox, oy, oz, radius, dx, dy, dz, dim, work)
+    delta[k, 0] = x
+    delta[k, 1] = y
+    delta[k, 2] = z
+    return status, emergency
+
+
 @njit(**_JIT)
 def advance_tubes(c, tv, t, dt, substeps, P, target, dim, literal, hold, theta,
-                  obs_pos, obs_rad, obs_mask, ptr, idx, ref, built, skin, use_grid,
-                  want_gaps, capped, scratch):
-    """Advance all centres c (n, 3) in place from t to t + dt (obstacles frozen).
+                  obs_pos, obs_vel, obs_rad, obs_mask, ptr, idx, ref, sref, built, skin, use_grid,
+                  want_gaps, capped, scratch, yield_to):
+    """Advance all centres c (n, 3) in place from t to t + dt; obstacles observed at t
+    (positions, velocities: ``obstacle_at``).
 
-    Each sub-step of length h (Lie splitting, docs/decisions.md #2-#3, #9):
-    repulsion of eq. cen_dynamic at the sub-step start (shares with arrived rows
-    zeroed when ``hold``), capped to max_avoid_speed, then the exact goal flow;
-    the displacement then meets the tube's acceleration cap (against ``tv``, the
-    tube velocities of the previous sub-step, updated in place), its speed cap
-    and max_step (rate_limit), and finally the gap limiter removes only the
-    excess closing component toward each margin (project_closing: no barrier gap
-    closes by more than theta, agents theta/2 each, nor faster than the tube can
-    brake).  After t_c a tube that nothing pushes is moved back onto its target
-    (eq. goal, Thm 1 (i); decision 11).  Sub-steps starting with a crossed margin
-    are counted.  ``capped`` (n,) is OR-ed.  ``scratch``: >= scratch_size(n, slots)
-    floats.
+    Each sub-step of length h (docs/decisions.md #2, #3, #9, #11):
+    1. the paper's flow of every tube (``paper_flow``: eq. cen_dynamic's repulsion at
+       the sub-step start, the exact goal flow, goal braking), the desired
+       displacement;
+    2. the velocity filter of every tube (``solve_tube``, ``filter_rows``): the
+       displacement nearest the desired one that keeps every barrier margin, each
+       tube within its own part of each pair's allowance (independent of the order
+       of the tubes); then up to FILTER_SWEEPS - 1 repair sweeps re-place every tube
+       whose neighbour had to break its part (a tube pushed by an obstacle into a
+       neighbour: the neighbour gives way);
+    3. all tubes move; ``tv`` becomes their velocities.
+    The neighbour list (``ptr``, ``idx``; reference centres ``ref``, per-tube speeds
+    ``sref`` it was built for) is rebuilt when a centre moved more than skin / 2 or a
+    tube became faster than its list allows (``tube_reach``). ``capped`` (n,) is
+    OR-ed with the tubes the filter or a cap changed. ``scratch``: >= scratch_size(n,
+    slots) floats.
 
-    Returns (violations, min obstacle gap, min agent gap, ptr, idx, ref, rebuilds,
-    max speed / speed cap, max acceleration / acceleration cap); the two gap minima
+    Returns (margin crossings, min obstacle gap, min agent gap, ptr, idx, ref, rebuilds,
+    max speed / speed cap, max acceleration / acceleration cap, tube-steps with a pair
+    part broken, tube-steps whose obstacle rows outgrew the caps); the two gap minima
     are exact over all pairs when want_gaps, else NaN.
     """
     n = c.shape[0]
@@ -105,202 +516,146 @@ def advance_tubes(c, tv, t, dt, substeps, P, target, dim, literal, hold, theta,
     lw = scratch[0:n]
     ld = scratch[n:2 * n]
     w = scratch[2 * n:3 * n]
-    new = scratch[3 * n:6 * n].reshape((n, 3))
+    o = 3 * n
+    new = scratch[o:o + 3 * n].reshape((n, 3))
+    dd = scratch[o + 3 * n:o + 6 * n].reshape((n, 3))
+    delta = scratch[o + 6 * n:o + 9 * n].reshape((n, 3))
+    o += 15 * n
+    broke = scratch[o:o + n]
+    forced = scratch[o + n:o + 2 * n]
+    dirty = scratch[o + 2 * n:o + 3 * n]
+    reach = scratch[o + 3 * n:o + 4 * n]
+    o += 5 * n + 4 * slots
+    nrows = slots + n + 1
+    rows = scratch[o:o + 4 * nrows].reshape((nrows, 4))
+    work = scratch[o + 4 * nrows:o + 8 * nrows].reshape((nrows, 4))
     violations = 0
     min_obs = INF
     min_agents = INF
     rebuilds = 0
-    # pairs missing from a valid list are farther apart than r_max,k + r_max,l,
-    # so their r_min-gap exceeds (r_max,k - r_min,k) + span_min
+    soft = 0
+    hard_fail = 0
     span_min = INF
-    span_top = 0.0
     for k in range(n):
         span = P[k, P_RMAX] - P[k, P_RMIN]
         if span < span_min:
             span_min = span
-        if span > span_top:
-            span_top = span
-    r_max = scratch[6 * n:7 * n]
-    for k in range(n):
-        r_max[k] = P[k, P_RMAX]
-    # geometry (distance, unit vector) of agent k's listed neighbours and obstacle
-    # slots, computed once in the repulsion loop and reused by the gap limiter
-    geo_a = scratch[7 * n:11 * n].reshape((n, 4))
-    geo_o = scratch[11 * n:11 * n + 4 * slots].reshape((slots, 4))
-    rows = scratch[11 * n + 4 * slots:11 * n + 4 * slots + 5 * (n + slots)].reshape((n + slots, 5))
     speed_ratio = 0.0
     accel_ratio = 0.0
     for i in range(substeps):
         t_i = t + i * h
-        if not list_still_valid(c, ref, skin, built):
-            ptr, idx = build_neighbour_list(c, dim, r_max, skin, use_grid)
+        age = i * h
+        stale = not list_still_valid(c, ref, skin, built) or outgrew_list(P, tv, sref, h)
+        if stale:
+            list_reach(P, tv, theta, h, sref, reach)
+            ptr, idx = build_neighbour_list(c, dim, reach, skin, use_grid)
             ref = c.copy()
             built = True
             rebuilds += 1
         _log_weights(P, t_i, lw, ld, w)
+        # 1. the paper's flow (and the crossings and gaps at the sub-step start)
         listed_min = INF
-        # the exact goal-flow factor (eq. goal, docs/decisions.md #2) depends on (t_c, h1)
-        # only: agents that share them (a common prescribed time) reuse it -- one
-        # pow per group, the same value
         last_tc = NAN
         last_h1 = NAN
         factor = 1.0
         for k in range(n):
-            ckx, cky, ckz = c[k, 0], c[k, 1], c[k, 2]
-            r_min_k = P[k, P_RMIN]
-            r_max_k = P[k, P_RMAX]
-            floor = P[k, P_FLOOR]
-            gx = target[k, 0] - ckx
-            gy = target[k, 1] - cky
-            gz = target[k, 2] - ckz
-            g_norm = math.sqrt(gx * gx + gy * gy + gz * gz)
-            fx = 0.0
-            fy = 0.0
-            fz = 0.0
-            for j in range(slots):                                   # obstacles
-                if not obs_mask[k, j]:
-                    continue
-                dx = ckx - obs_pos[k, j, 0]
-                dy = cky - obs_pos[k, j, 1]
-                dz = ckz - obs_pos[k, j, 2]
-                dist = math.sqrt(dx * dx + dy * dy + dz * dz)
-                ux, uy, uz = unit_or_axis(dx, dy, dz, dist)
-                geo_o[j, 0] = dist
-                geo_o[j, 1] = ux
-                geo_o[j, 2] = uy
-                geo_o[j, 3] = uz
-                gap = obstacle_gap(dist, obs_rad[k, j], r_min_k)
-                if gap <= 0.0:
-                    violations += 1
-                if gap < min_obs:
-                    min_obs = gap
-                if near_obstacle(dist, obs_rad[k, j], r_max_k):
-                    ax, ay, az = obstacle_term(ux, uy, uz, dist, obs_rad[k, j], r_min_k, r_max_k,
-                                               floor, P[k, P_H2], P[k, P_H3], gx, gy, gz,
-                                               g_norm, dim)
-                    fx += ax
-                    fy += ay
-                    fz += az
-            arrived = hold and not t_i < P[k, P_TC]
-            for s in range(ptr[k], ptr[k + 1]):                      # neighbours
+            if P[k, P_TC] != last_tc or P[k, P_H1] != last_h1:
+                last_tc = P[k, P_TC]     # one pow per group sharing (t_c, h1)
+                last_h1 = P[k, P_H1]
+                factor = goal_factor(last_tc, last_h1, t_i, h)
+            dd[k, 0], dd[k, 1], dd[k, 2], braked = paper_flow(
+                k, c, t_i, age, h, P, target, dim, literal, hold, obs_pos, obs_vel, obs_rad,
+                obs_mask, ptr, idx, lw, ld, w, factor, yield_to)
+            if braked:
+                capped[k] = True
+            for j in range(slots):
+                if obs_mask[k, j]:
+                    ox, oy, oz = obstacle_at(k, j, obs_pos, obs_vel, age)
+                    dx = c[k, 0] - ox
+                    dy = c[k, 1] - oy
+                    dz = c[k, 2] - oz
+                    gap = obstacle_gap(math.sqrt(dx * dx + dy * dy + dz * dz), obs_rad[k, j],
+                                       P[k, P_RMIN])
+                    if gap <= 0.0:
+                        violations += 1
+                    if gap < min_obs:
+                        min_obs = gap
+            for s in range(ptr[k], ptr[k + 1]):
                 l = idx[s]
-                dist = _dist(c, k, l)
-                ux, uy, uz = unit_or_axis(ckx - c[l, 0], cky - c[l, 1], ckz - c[l, 2], dist)
-                m = s - ptr[k]
-                geo_a[m, 0] = dist
-                geo_a[m, 1] = ux
-                geo_a[m, 2] = uy
-                geo_a[m, 3] = uz
                 if l > k:
-                    gap = agent_gap(dist, r_min_k, P[l, P_RMIN])
+                    gap = agent_gap(_dist(c, k, l), P[k, P_RMIN], P[l, P_RMIN])
                     if gap <= 0.0:
                         violations += 1
                     if gap < listed_min:
                         listed_min = gap
-                if near_agent(dist, r_max_k, P[l, P_RMAX]):
-                    share = 0.0
-                    if not arrived:
-                        share = pair_share(literal, P[k, P_S], P[l, P_S], w[k], w[l], lw[k], lw[l],
-                                           ld[k])
-                    ax, ay, az = agent_term(ux, uy, uz, dist, r_min_k, P[l, P_RMIN], r_max_k,
-                                            P[l, P_RMAX], floor, P[k, P_HH2], P[k, P_HH3],
-                                            share, dim)
-                    fx += ax
-                    fy += ay
-                    fz += az
-            # avoidance speed cap, explicit repulsion step, then the exact goal flow
-            sc = speed_scale(math.sqrt(fx * fx + fy * fy + fz * fz), P[k, P_VCAP])
-            if P[k, P_TC] != last_tc or P[k, P_H1] != last_h1:
-                last_tc = P[k, P_TC]
-                last_h1 = P[k, P_H1]
-                factor = goal_factor(last_tc, last_h1, t_i, h)
-            px = ckx + h * (fx * sc)
-            py = cky + h * (fy * sc)
-            pz = ckz + h * (fz * sc)
-            if not t_i < P[k, P_TC]:
-                # after t_c the goal term of eq. goal is 0 and an on-time tube sits on eta
-                # (Thm 1 (i)); a tube the caps or the limiter kept from it (or that a push
-                # moved since) heads back onto eta, within the same caps and limiter, and
-                # still yields to what pushes it (decision 11)
-                dx = target[k, 0] - ckx + (px - ckx)
-                dy = target[k, 1] - cky + (py - cky)
-                dz = target[k, 2] - ckz + (pz - ckz)
-            else:
-                dx = target[k, 0] + (px - target[k, 0]) * factor - ckx
-                dy = target[k, 1] + (py - target[k, 1]) * factor - cky
-                dz = target[k, 2] + (pz - target[k, 2]) * factor - ckz
-            # what the robot can follow (decision 9), then the gap limiter (decision 3)
-            dx, dy, dz, braked = goal_braking(dx, dy, dz, target[k, 0] - ckx, target[k, 1] - cky,
-                                              target[k, 2] - ckz, h, P[k, P_ACAP])
-            dx, dy, dz, limited = rate_limit(dx, dy, dz, tv[k, 0], tv[k, 1], tv[k, 2], h,
-                                             P[k, P_ACAP], P[k, P_VTUBE])
-            limited = limited or braked
-            length = math.sqrt(dx * dx + dy * dy + dz * dz)
-            if length > P[k, P_MAXSTEP]:
-                f = P[k, P_MAXSTEP] / length
-                dx *= f
-                dy *= f
-                dz *= f
-                length = P[k, P_MAXSTEP]
-                limited = True
-            brake = P[k, P_ACAP]
-            m = 0
-            for j in range(slots):
-                if not obs_mask[k, j]:
+        # 2. the velocity filter, Gauss-Seidel, then repair sweeps
+        for k in range(n):
+            forced[k] = 0.0
+        for k in range(n):
+            status, emergency = solve_tube(k, c, tv, age, h, theta, P, obs_pos, obs_vel, obs_rad,
+                                           obs_mask, ptr, idx, dd, delta, forced, False, lw, ld,
+                                           w, literal, dim, rows, work, yield_to)
+            broke[k] = 1.0 if status != LP_FEASIBLE else 0.0
+            if emergency:
+                hard_fail += 1
+        for k in range(n):
+            forced[k] = broke[k]
+        for sweep in range(FILTER_SWEEPS - 1):
+            any_dirty = False
+            for k in range(n):
+                dirty[k] = 0.0
+            for k in range(n):
+                if forced[k] < 0.5:
                     continue
-                for col in range(4):
-                    rows[m, col] = geo_o[j, col]
-                rows[m, 4] = closing_allowance(obstacle_gap(geo_o[j, 0], obs_rad[k, j], r_min_k),
-                                               theta, h, brake)
-                m += 1
-            # an unlisted agent's gap exceeds (r_max,k - r_min,k) + span_min; it cannot
-            # bind while Delta is shorter than its allowance there
-            need = 2.0 * length / theta
-            if brake < INF:
-                need = max(need, length * length / (h * h * brake * theta))
-            if need * (1.0 + 1e-9) < (r_max_k - r_min_k) + span_min:
                 for s in range(ptr[k], ptr[k + 1]):
-                    a = s - ptr[k]
-                    for col in range(4):
-                        rows[m, col] = geo_a[a, col]
-                    rows[m, 4] = closing_allowance(
-                        agent_gap(geo_a[a, 0], r_min_k, P[idx[s], P_RMIN]), 0.5 * theta, h, brake)
-                    m += 1
-            else:                                # a long step: every agent may bind
-                for l in range(n):
-                    if l == k:
+                    l = idx[s]
+                    if forced[l] > 0.5:
                         continue
                     dist = _dist(c, k, l)
-                    ux, uy, uz = unit_or_axis(ckx - c[l, 0], cky - c[l, 1], ckz - c[l, 2], dist)
-                    rows[m, 0] = dist
-                    rows[m, 1] = ux
-                    rows[m, 2] = uy
-                    rows[m, 3] = uz
-                    rows[m, 4] = closing_allowance(agent_gap(dist, r_min_k, P[l, P_RMIN]),
-                                                   0.5 * theta, h, brake)
-                    m += 1
-            dx, dy, dz, projected = project_closing(rows, m, dx, dy, dz)
-            if projected:
-                dx, dy, dz = accel_within_limiter(rows, m, dx, dy, dz, tv[k, 0], tv[k, 1],
-                                                  tv[k, 2], h, brake)
-            if limited or projected:
+                    gap = agent_gap(dist, P[k, P_RMIN], P[l, P_RMIN])
+                    allow = pair_allowance(gap, theta, h, P[k, P_ACAP] + P[l, P_ACAP])
+                    ux, uy, uz = unit_or_axis(c[k, 0] - c[l, 0], c[k, 1] - c[l, 1],
+                                              c[k, 2] - c[l, 2], dist)
+                    closing = (ux * (delta[l, 0] - delta[k, 0]) + uy * (delta[l, 1] - delta[k, 1])
+                               + uz * (delta[l, 2] - delta[k, 2]))
+                    if closing > allow + 1e-12:
+                        dirty[l] = 1.0
+                        any_dirty = True
+            if not any_dirty:
+                break
+            for k in range(n):
+                if dirty[k] > 0.5:
+                    status, emergency = solve_tube(k, c, tv, age, h, theta, P, obs_pos, obs_vel,
+                                                   obs_rad, obs_mask, ptr, idx, dd, delta, forced,
+                                                   True, lw, ld, w, literal, dim, rows, work,
+                                                   yield_to)
+                    forced[k] = 1.0 if status != LP_FEASIBLE else 0.0
+                    if emergency:
+                        hard_fail += 1
+        # 3. move
+        for k in range(n):
+            dx, dy, dz = delta[k, 0], delta[k, 1], delta[k, 2]
+            if forced[k] > 0.5:
+                soft += 1
+            if (abs(dx - dd[k, 0]) + abs(dy - dd[k, 1]) + abs(dz - dd[k, 2])
+                    > 1e-12 * (1.0 + abs(dd[k, 0]) + abs(dd[k, 1]) + abs(dd[k, 2]))):
                 capped[k] = True
             vx, vy, vz = dx / h, dy / h, dz / h
             if P[k, P_VTUBE] < INF:
                 ratio = math.sqrt(vx * vx + vy * vy + vz * vz) / P[k, P_VTUBE]
                 if ratio > speed_ratio:
                     speed_ratio = ratio
-            if brake < INF:
+            if P[k, P_ACAP] < INF:
                 ax, ay, az = vx - tv[k, 0], vy - tv[k, 1], vz - tv[k, 2]
-                ratio = math.sqrt(ax * ax + ay * ay + az * az) / (h * brake)
+                ratio = math.sqrt(ax * ax + ay * ay + az * az) / (h * P[k, P_ACAP])
                 if ratio > accel_ratio:
                     accel_ratio = ratio
             tv[k, 0] = vx
             tv[k, 1] = vy
             tv[k, 2] = vz
-            new[k, 0] = ckx + dx
-            new[k, 1] = cky + dy
-            new[k, 2] = ckz + dz
+            new[k, 0] = c[k, 0] + dx
+            new[k, 1] = c[k, 1] + dy
+            new[k, 2] = c[k, 2] + dz
         if want_gaps:
             if listed_min <= 2.0 * span_min:      # no unlisted pair can be closer
                 exact = listed_min
@@ -314,12 +669,72 @@ def advance_tubes(c, tv, t, dt, substeps, P, target, dim, literal, hold, theta,
         min_obs = np.nan
         min_agents = np.nan
     return (violations, min_obs, min_agents, ptr, idx, ref, rebuilds, speed_ratio,
-            accel_ratio)
+            accel_ratio, soft, hard_fail)
+
+
+@njit(**_JIT_INLINE)
+def ahead_of(c, target, k, l):
+    """(c_l - c_k) . (eta_k - c_k): positive when tube l lies on tube k's way to its goal."""
+    return ((c[l, 0] - c[k, 0]) * (target[k, 0] - c[k, 0])
+            + (c[l, 1] - c[k, 1]) * (target[k, 1] - c[k, 1])
+            + (c[l, 2] - c[k, 2]) * (target[k, 2] - c[k, 2]))
+
+
+@njit(**_JIT)
+def break_deadlocks(c, t, P, target, ptr, idx, stuck, yield_to):
+    """The deadlock tie-break (docs/decisions.md #14). Two tubes whose barrier margins
+    touch (eq. m_agent gap within a tenth of their radius room), each in the other's
+    way, that have both made no progress (``stuck``: less than a quarter of the way
+    that lands them on time) for STALL_TIME before their t_c are in a deadlock that
+    equal shares cannot break
+    (two robots at a gap that fits one): the more altruistic one by eq. SIF
+    (phi_kl > 1/2), then the one with more time to go, then the one with the larger
+    index, yields (``yield_to[k] = l``): its share of the pair becomes at least
+    1 - TIE_SHARE (pair_phi) and instead of its goal it backs off the way it came
+    (paper_flow), until l is out of its way (behind it, seen from k's goal), the two
+    are apart again (beyond r_max,k + r_max,l + the larger r_max) or k's t_c has
+    passed. ``stuck`` (n,) is the time each tube has made no progress (policy_step)."""
+    n = c.shape[0]
+    for k in range(n):
+        l = int(yield_to[k])
+        if l >= 0:
+            reach = P[k, P_RMAX] + P[l, P_RMAX] + max(P[k, P_RMAX], P[l, P_RMAX])
+            # l is out of k's way once it lies behind k as seen from k's goal
+            if _dist(c, k, l) > reach or ahead_of(c, target, k, l) <= 0.0 \
+                    or not t < P[k, P_TC]:
+                yield_to[k] = -1.0
+    for k in range(n):
+        if stuck[k] < STALL_TIME or yield_to[k] >= 0.0 or not t < P[k, P_TC]:
+            continue
+        for s in range(ptr[k], ptr[k + 1]):
+            l = idx[s]
+            if l < k or stuck[l] < STALL_TIME or yield_to[l] >= 0.0 or not t < P[l, P_TC]:
+                continue
+            dist = _dist(c, k, l)
+            # a deadlock: touching margins (within a tenth of their room), and each
+            # in the other's way (ahead of it, seen from its goal)
+            room = 0.1 * min(P[k, P_RMAX] - P[k, P_RMIN], P[l, P_RMAX] - P[l, P_RMIN])
+            if agent_gap(dist, P[k, P_RMIN], P[l, P_RMIN]) > room:
+                continue
+            if not (ahead_of(c, target, k, l) > 0.0 and ahead_of(c, target, l, k) > 0.0):
+                continue
+            # who yields: the larger social index, then more time to go, then index
+            if P[k, P_S] != P[l, P_S]:
+                k_yields = P[k, P_S] > P[l, P_S]
+            elif P[k, P_TC] != P[l, P_TC]:
+                k_yields = P[k, P_TC] > P[l, P_TC]
+            else:
+                k_yields = k > l
+            if k_yields:
+                yield_to[k] = float(l)
+            else:
+                yield_to[l] = float(k)
+            break
 
 
 @njit(**_JIT)
 def step_tubes_kernel(c, tv, t, dt, substeps, P, target, dim, literal, hold, theta,
-                      obs_pos, obs_rad, obs_mask, skin, use_grid):
+                      obs_pos, obs_vel, obs_rad, obs_mask, skin, use_grid):
     """Stateless tube step (tubes.step_tubes): c (n, 3) and the tube velocities tv
     (n, 3) advanced in place.  Returns (capped (n,), violations, min obstacle gap,
     min agent gap)."""
@@ -327,10 +742,10 @@ def step_tubes_kernel(c, tv, t, dt, substeps, P, target, dim, literal, hold, the
     capped = np.zeros(n, dtype=np.bool_)
     ptr = np.zeros(n + 1, dtype=np.int64)
     idx = np.zeros(1, dtype=np.int64)
-    viol, min_obs, min_agents, ptr, idx, ref, _, _, _ = advance_tubes(
-        c, tv, t, dt, substeps, P, target, dim, literal, hold, theta, obs_pos, obs_rad, obs_mask,
-        ptr, idx, c, False, skin, use_grid, True, capped,
-        np.empty(scratch_size(n, obs_rad.shape[1])))
+    viol, min_obs, min_agents, ptr, idx, ref, _, _, _, _, _ = advance_tubes(
+        c, tv, t, dt, substeps, P, target, dim, literal, hold, theta, obs_pos, obs_vel, obs_rad,
+        obs_mask, ptr, idx, c, np.zeros(n), False, skin, use_grid, True, capped,
+        np.empty(scratch_size(n, obs_rad.shape[1])), np.full(n, -1.0))
     return capped, viol, min_obs, min_agents
 
 
@@ -341,7 +756,7 @@ def radii_kernel(c, t, P, dim, literal, obs_pos, obs_rad, obs_mask, use_grid):
     ptr, idx = build_neighbour_list(c, dim, P[:, P_RMAX].copy(), 0.0, use_grid)
     radii = np.empty(n)
     radii_from_list(c, t, P, dim, literal, obs_pos, obs_rad, obs_mask, ptr, idx, radii,
-                    np.empty(scratch_size(n, obs_rad.shape[1])))
+                    np.empty(scratch_size(n, obs_rad.shape[1])), np.full(n, -1.0))
     return radii
 
 

@@ -14,9 +14,17 @@ NP = 17
 # columns of the packed per-agent control parameters
 C_ORDER, C_RHO, C_K1, C_K2, C_VLIM, C_ULIM, C_FF, C_BRAKE, C_SLACK = range(9)
 NC = 9
-# cyclic projection passes of the gap limiter before its guaranteeing scale
-LIMITER_PASSES = 3
-ACCEL_PASSES = 3          # alternations between the acceleration cap and the gap limiter
+# Gauss-Seidel sweeps of the tube filter over the agents per sub-step (the first,
+# then repairs of the pairs a forced tube could not keep; docs/decisions.md #3)
+FILTER_SWEEPS = 3
+# a tube's neighbour-list reach counts on its speed growing by at most its acceleration
+# cap times this (s) before the list is rebuilt (kernels/advance.py, reach)
+REACH_LEAD = 0.2
+# the deadlock tie-break (kernels.break_deadlocks): two neighbours both still for this
+# long (s) short of their targets; the one that yields gets at least 1 - TIE_SHARE
+# of the pair (the paper's narrow passage: s = 0.1 / 0.9)
+STALL_TIME = 0.5
+TIE_SHARE = 0.1
 # out_scalars of policy_step
 S_VIOL, S_MIN_TUBE_GAP, S_MIN_OBS_GAP, S_MIN_RADIUS, S_MAX_RATIO, S_ANY_SAT, S_ANY_LEFT, \
     S_ANY_CAPPED, S_REBUILDS = range(9)
@@ -27,11 +35,15 @@ S_STEPS, S_SAT_STEPS, S_LEFT_STEPS, S_VIOL_TOTAL, S_CAPPED_STEPS, S_WORST_RATIO,
 # tube speed / acceleration against their caps (this step, episode worst) and the
 # longest time a tube stood still short of its target (s)
 S_SPEED_RATIO, S_ACCEL_RATIO, S_WORST_SPEED_RATIO, S_WORST_ACCEL_RATIO, S_STILL_MAX = range(18, 23)
-NS = 23
+# tube-sub-steps of the episode in which the velocity filter had to break a pair's part
+# (soft) or could not meet an obstacle's row within the tube's caps (hard)
+S_FILTER_SOFT, S_FILTER_HARD = range(23, 25)
+NS = 25
 # out_flags columns of the controller
 F_LEFT_TUBE, F_LEFT_FUNNEL, F_SATURATED, F_OVERSHOOT = range(4)
 
-SLIDE_TOL = 0.1          # obstacle slide blend (tubes.SLIDE_TOL re-exports it)
+SLIDE_TOL = 0.1          # obstacle slide turn: where it starts (tubes.SLIDE_TOL re-exports it)
+SLIDE_BAND = 0.02        # ... and the cosine band over which it turns (kernels.slide_sign)
 GRID_MIN_AGENTS = 48     # auto: brute-force neighbour lists below, uniform grid from here
 INF = math.inf
 NAN = math.nan

@@ -6,7 +6,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .layout import ACCEL_PASSES, INF, LIMITER_PASSES, SLIDE_TOL, _JIT, _JIT_INLINE
+from .layout import INF, SLIDE_BAND, SLIDE_TOL, _JIT, _JIT_INLINE
 
 
 # ==========================================================================
@@ -129,11 +129,13 @@ def tangential(mx, my, mz, dim):
 @njit(**_JIT)
 def slide_sign(vx, vy, vz, gx, gy, gz, g_norm):
     """Sense in [-1, 1] of an obstacle's tangential term (tubes.obstacle_slide_sign):
-    +1 unless the goal direction g is clearly behind v, then a continuous turn."""
+    +1 unless the goal direction g is clearly behind v (cosine below -SLIDE_TOL), then
+    -1, turning over a cosine band of SLIDE_BAND (narrow: a tube must not settle where
+    the sense is 0, carried along by the obstacle it should slide past)."""
     along = vx * gx + vy * gy + vz * gz
     scale = math.sqrt(vx * vx + vy * vy + vz * vz) * g_norm
     cos = along / scale if scale > 0.0 else 0.0
-    s = 1.0 + (cos + SLIDE_TOL) / SLIDE_TOL
+    s = 1.0 + 2.0 * (cos + SLIDE_TOL) / SLIDE_BAND
     if s < -1.0:
         return -1.0
     if s > 1.0:
@@ -229,92 +231,6 @@ def speed_scale(norm, cap):
 
 
 @njit(**_JIT)
-def closing_allowance(gap, fraction, h, brake):
-    """Largest approach -u.Delta one sub-step of length h may make toward a barrier
-    margin (docs/decisions.md #3): ``fraction`` of the gap (a sub-step never
-    crosses it) and, with a finite braking rate, h sqrt(2 brake fraction gap): the
-    closing speed from which the tube can still stop at deceleration ``brake``
-    before it has used that fraction (so a tube with bounded acceleration is never
-    asked to brake harder than it can)."""
-    g = gap if gap > 0.0 else 0.0
-    allow = fraction * g
-    if brake < INF:
-        reach = h * math.sqrt(2.0 * brake * fraction * g)
-        if reach < allow:
-            allow = reach
-    return allow
-
-
-@njit(**_JIT)
-def project_closing(rows, m, dx, dy, dz):
-    """Remove only the excess closing component of Delta toward each margin.
-
-    rows[i] = (dist, ux, uy, uz, allow): for every row with approach
-    a = -u.Delta > allow, Delta += (a - allow) u -- the goal and tangential
-    motion go on (decision 3). Cyclic passes (each removal shortens Delta, so a
-    row satisfied once can only be broken by a later removal), then one scale
-    factor that makes every row hold exactly (Delta = 0 satisfies all of them).
-    Returns (dx, dy, dz, changed)."""
-    changed = False
-    for _ in range(LIMITER_PASSES):
-        moved = False
-        for i in range(m):
-            ux, uy, uz, allow = rows[i, 1], rows[i, 2], rows[i, 3], rows[i, 4]
-            approach = -(ux * dx + uy * dy + uz * dz)
-            if approach > allow:
-                excess = approach - allow
-                dx += excess * ux
-                dy += excess * uy
-                dz += excess * uz
-                moved = True
-        if not moved:
-            break
-        changed = True
-    # rounding leaves a removed excess at +-1e-16 |Delta|: only a real excess scales
-    slack = 1e-9 * math.sqrt(dx * dx + dy * dy + dz * dz)
-    scale = 1.0
-    for i in range(m):
-        approach = -(rows[i, 1] * dx + rows[i, 2] * dy + rows[i, 3] * dz)
-        if approach > rows[i, 4] + slack:
-            ratio = rows[i, 4] / approach
-            if ratio < scale:
-                scale = ratio
-    if scale < 1.0:
-        changed = True
-        dx *= scale
-        dy *= scale
-        dz *= scale
-    return dx, dy, dz, changed
-
-
-@njit(**_JIT)
-def accel_within_limiter(rows, m, dx, dy, dz, vx, vy, vz, h, a_cap):
-    """After the gap limiter: bring the tube's acceleration |Delta/h - v| back within
-    a_cap where the margins allow it (docs/decisions.md #9).  The limiter removes the
-    closing component only, so the tangential acceleration the caps allowed is kept
-    on top of the braking; alternate the acceleration ball around v and the limiter's
-    half-spaces (ACCEL_PASSES times), the limiter last: the margins come first, and
-    a tube that must brake harder than a_cap still does (the diagnostics report it).
-    Returns (dx, dy, dz)."""
-    if not a_cap < INF:
-        return dx, dy, dz
-    reach = a_cap * h
-    for _ in range(ACCEL_PASSES):
-        ex = dx / h - vx
-        ey = dy / h - vy
-        ez = dz / h - vz
-        dv = math.sqrt(ex * ex + ey * ey + ez * ez)
-        if dv <= reach * (1.0 + 1e-9):
-            break
-        f = reach / dv
-        dx = (vx + ex * f) * h
-        dy = (vy + ey * f) * h
-        dz = (vz + ez * f) * h
-        dx, dy, dz, _ = project_closing(rows, m, dx, dy, dz)
-    return dx, dy, dz
-
-
-@njit(**_JIT)
 def goal_braking(dx, dy, dz, gx, gy, gz, h, a_cap):
     """Cap the component of Delta toward the target eta at h sqrt(2 a_cap d), d =
     ||eta - c||: the speed from which a tube with acceleration a_cap still stops on
@@ -334,38 +250,3 @@ def goal_braking(dx, dy, dz, gx, gy, gz, h, a_cap):
     return dx - cut * gx, dy - cut * gy, dz - cut * gz, True
 
 
-@njit(**_JIT)
-def rate_limit(dx, dy, dz, vx, vy, vz, h, a_cap, v_cap):
-    """Delta of one sub-step after the tube's acceleration cap (|Delta/h - v| <= a_cap h,
-    v the tube velocity of the previous sub-step) and speed cap (|Delta| <= v_cap h):
-    what a robot with bounded inputs can follow (docs/decisions.md #9).
-    Returns (dx, dy, dz, changed)."""
-    changed = False
-    if a_cap < INF:
-        ex = dx / h - vx
-        ey = dy / h - vy
-        ez = dz / h - vz
-        dv = math.sqrt(ex * ex + ey * ey + ez * ez)
-        if dv > a_cap * h:
-            f = a_cap * h / dv
-            dx = (vx + ex * f) * h
-            dy = (vy + ey * f) * h
-            dz = (vz + ez * f) * h
-            changed = True
-    if v_cap < INF:
-        length = math.sqrt(dx * dx + dy * dy + dz * dz)
-        if length > v_cap * h:
-            f = v_cap * h / length
-            dx *= f
-            dy *= f
-            dz *= f
-            changed = True
-    return dx, dy, dz, changed
-
-
-@njit(**_JIT)
-def step_cap(scale, length, max_step):
-    """|Delta| <= max_step after the gap limiter (length = |Delta| scale)."""
-    if length > max_step:
-        return scale * max_step / length
-    return scale

@@ -10,11 +10,11 @@ from .layout import (F_LEFT_TUBE, F_SATURATED, INF, NC, NP, NS, P_RMAX, P_TC, S_
                      S_ANY_SAT, S_CAPPED_STEPS, S_LEFT_STEPS, S_MAX_RATIO, S_MIN_OBS_GAP, S_MIN_RADIUS,
                      S_MIN_TUBE_GAP, S_REBUILDS, S_SAT_STEPS, S_SPEED_RATIO, S_STEPS, S_STILL_MAX, S_VIOL,
                      S_VIOL_TOTAL, S_WORST_ACCEL_RATIO, S_WORST_OBS_GAP, S_WORST_RADIUS, S_WORST_RATIO,
-                     S_WORST_SPEED_RATIO, S_WORST_TUBE_GAP, _JIT, _JIT_INLINE)
+                     S_WORST_SPEED_RATIO, S_WORST_TUBE_GAP, S_FILTER_SOFT, S_FILTER_HARD, _JIT, _JIT_INLINE)
 from .scalar import near_agent
 from .control import control_rows
 from .grid import _dist, build_neighbour_list, list_still_valid
-from .advance import advance_tubes, radii_from_list, scratch_size
+from .advance import advance_tubes, break_deadlocks, list_reach, outgrew_list, radii_from_list, scratch_size
 
 
 # policy_step inputs: fpar (float parameters)
@@ -34,8 +34,8 @@ NOS = 3
 # computation at n = 20, so the policy's state lives in one float64 and one int64
 # buffer carved into these regions (views on the Python side, same views here).
 W_C, W_V, W_P, W_CTRL, W_FPAR, W_REF, W_OV, W_OSC, W_SCAL, W_Y, W_X2, W_OPOS, W_ORAD, \
-    W_SCRATCH, W_TV, W_STILL = range(16)
-NW = 16
+    W_SCRATCH, W_TV, W_STILL, W_SREF, W_OVEL, W_YIELD = range(19)
+NW = 19
 I_ROWS, I_COLS, I_PTR = range(3)
 NI = 3
 HEADER = NW + 1 + NI + 1          # the int workspace starts with both offset tables
@@ -49,7 +49,7 @@ def workspace_layout(n, slots, ncols):
     workspace, past this table."""
     sizes_f = np.array([3 * n, NV * n * 3, n * NP, n * NC, NF, 3 * n, NO * n * 3, NOS * n, NS,
                         3 * n, 3 * n, n * slots * 3, n * slots, scratch_size(n, slots), 3 * n,
-                        2 * n])
+                        3 * n, n, n * slots * 3, n])
     sizes_i = np.array([n, ncols, n + 1])
     out = np.zeros(HEADER, dtype=np.int64)
     for w in range(NW):
@@ -80,7 +80,7 @@ def policy_step(batch, fws, iws, idx, flags, actions):
     C control parameters, fpar (F_*), the neighbour list's reference centres and
     pointers, the outputs, ``rows`` (n,) the batch row of each agent (-1: absent --
     output on its centre, nothing sensed) and ``cols`` the observation columns of
-    pos (d), vel (d), obs_rel_pos (M d), obs_radius (M), obs_mask (M).  ``idx`` is
+    pos (d), vel (d), obs_rel_pos (M d), obs_rel_vel (M d), obs_radius (M), obs_mask (M).  ``idx`` is
     the neighbour list (capacity: its length).
 
     1. radii r(t) of all tubes from the centres c(t) (eq. rad_sol);
@@ -115,14 +115,16 @@ def policy_step(batch, fws, iws, idx, flags, actions):
     use_grid = fpar[F_USE_GRID] > 0.5
     skin = fpar[F_SKIN]
     built = fpar[F_BUILT] > 0.5
-    slots = (cols.shape[0] - 2 * dim) // (dim + 2)
+    slots = (cols.shape[0] - 2 * dim) // (2 * dim + 2)
     obs_pos = _fregion(fws, iws, W_OPOS).reshape((n, slots, 3))
+    obs_vel = _fregion(fws, iws, W_OVEL).reshape((n, slots, 3))
     obs_rad = _fregion(fws, iws, W_ORAD).reshape((n, slots))
     # ---- observations -> outputs y, velocities x2 and sensed obstacles (absolute)
     obs_mask = np.zeros((n, slots), dtype=np.bool_)
     present = np.zeros(n, dtype=np.bool_)
     o_rel = 2 * dim
-    o_rad = o_rel + slots * dim
+    o_vel = o_rel + slots * dim
+    o_rad = o_vel + slots * dim
     o_mask = o_rad + slots
     for k in range(n):
         r = rows[k]
@@ -136,6 +138,7 @@ def policy_step(batch, fws, iws, idx, flags, actions):
                 obs_rad[k, j] = 0.0
                 for i in range(3):
                     obs_pos[k, j, i] = 0.0
+                    obs_vel[k, j, i] = 0.0
             continue
         present[k] = True
         for i in range(dim):
@@ -146,11 +149,17 @@ def policy_step(batch, fws, iws, idx, flags, actions):
             obs_rad[k, j] = batch[r, cols[o_rad + j]]
             for i in range(dim):
                 obs_pos[k, j, i] = y[k, i] + batch[r, cols[o_rel + j * dim + i]]
+                obs_vel[k, j, i] = x2[k, i] + batch[r, cols[o_vel + j * dim + i]]
     # ---- neighbour list
     rebuilds = 0
     stored = idx                     # the caller's list; a rebuilt one may not fit it
-    if not list_still_valid(c, ref, skin, built):
-        new_ptr, idx = build_neighbour_list(c, dim, P[:, P_RMAX].copy(), skin, use_grid)
+    tv = _fregion(fws, iws, W_TV).reshape((n, 3))
+    sref = _fregion(fws, iws, W_SREF)
+    h = fpar[F_DT] / substeps
+    if not list_still_valid(c, ref, skin, built) or outgrew_list(P, tv, sref, h):
+        reach = np.empty(n)
+        list_reach(P, tv, fpar[F_THETA], h, sref, reach)
+        new_ptr, idx = build_neighbour_list(c, dim, reach, skin, use_grid)
         ptr[:] = new_ptr
         ref[:, :] = c
         built = True
@@ -164,7 +173,9 @@ def policy_step(batch, fws, iws, idx, flags, actions):
     body = osc[OS_BODY]
     out_centres[:, :] = c
     work = _fregion(fws, iws, W_SCRATCH)
-    radii_from_list(c, t, P, dim, literal, obs_pos, obs_rad, obs_mask, ptr, idx, radii, work)
+    yield_to = _fregion(fws, iws, W_YIELD)
+    radii_from_list(c, t, P, dim, literal, obs_pos, obs_rad, obs_mask, ptr, idx, radii, work,
+                    yield_to)
     min_radius = INF
     min_obs_gap = INF
     max_ratio = 0.0
@@ -199,10 +210,10 @@ def policy_step(batch, fws, iws, idx, flags, actions):
     # the tubes move first (eq. cen_dynamic over [t, t + dt]), so the controller can
     # take their velocity over the step as feed-forward (docs/decisions.md #12)
     capped = np.zeros(n, dtype=np.bool_)
-    tv = _fregion(fws, iws, W_TV).reshape((n, 3))
-    viol, _, _, ptr2, idx, ref2, more, speed_ratio, accel_ratio = advance_tubes(
+    viol, _, _, ptr2, idx, ref2, more, speed_ratio, accel_ratio, soft, hard = advance_tubes(
         c, tv, t, dt, substeps, P, V[V_TARGET], dim, literal, hold, fpar[F_THETA], obs_pos,
-        obs_rad, obs_mask, ptr, idx, ref, built, skin, use_grid, False, capped, work)
+        obs_vel, obs_rad, obs_mask, ptr, idx, ref, sref, built, skin, use_grid, False, capped, work,
+        yield_to)
     if more > 0:
         ptr[:] = ptr2
         ref[:, :] = ref2
@@ -213,15 +224,17 @@ def policy_step(batch, fws, iws, idx, flags, actions):
         else:
             needed = idx.shape[0]
     ff = ov[O_FF]
-    still = _fregion(fws, iws, W_STILL).reshape((2, n))
+    still = _fregion(fws, iws, W_STILL).reshape((3, n))
     still_max = 0.0
     for k in range(n):
         moved2 = 0.0
         left2 = 0.0
+        before2 = 0.0
         for i in range(3):
             ff[k, i] = (c[k, i] - out_centres[k, i]) / dt
             moved2 += (c[k, i] - out_centres[k, i]) ** 2
             left2 += (c[k, i] - V[V_TARGET][k, i]) ** 2
+            before2 += (out_centres[k, i] - V[V_TARGET][k, i]) ** 2
         # a tube that stood still (moved < 1e-3 r_max in the step) short of its target;
         # creeping in on schedule is not standing still: before t_c a tube counts only
         # when it moves at less than half the straight-line speed left / (t_c - t)
@@ -238,6 +251,16 @@ def policy_step(batch, fws, iws, idx, flags, actions):
             still[1, k] = still[0, k]
         if still[1, k] > still_max:
             still_max = still[1, k]
+        # stuck: before t_c and short of its target, it came less than a quarter of the
+        # straight-line way that lands it on time closer to its target (kernels.
+        # break_deadlocks: creeping past each other in a gap is no progress either)
+        left = math.sqrt(left2)
+        if to_go > 0.0 and left > tol and \
+                4.0 * (math.sqrt(before2) - left) * to_go < left * dt:
+            still[2, k] += dt
+        else:
+            still[2, k] = 0.0
+    break_deadlocks(c, t + dt, P, V[V_TARGET], ptr, idx, still[2], yield_to)
     control_rows(dim, C, y, x2, out_centres, radii, ff, V[V_P], V[V_Q], V[V_MU], t_ctrl, dt,
                  V[V_LOW], V[V_HIGH], delta, action, r2, scratch, ratio, body, flags)
     for k in range(n):
@@ -276,4 +299,6 @@ def policy_step(batch, fws, iws, idx, flags, actions):
     scalars[S_WORST_SPEED_RATIO] = max(scalars[S_WORST_SPEED_RATIO], speed_ratio)
     scalars[S_WORST_ACCEL_RATIO] = max(scalars[S_WORST_ACCEL_RATIO], accel_ratio)
     scalars[S_STILL_MAX] = still_max
+    scalars[S_FILTER_SOFT] += soft
+    scalars[S_FILTER_HARD] += hard
     return needed
