@@ -278,7 +278,10 @@ class STTConfig:
         if np.any(room <= 0.0):
             raise ValueError("auto rule: r_max must exceed body radius + ln(1+N)/nu "
                              "(Assumption 3 with r_min > body radius)")
-        r_min = rho + margin + 0.5 * room
+        # order 1 tracks its tube's centre to a few mm (feed-forward, docs/decisions.md
+        # #12): a quarter of the room is enough; order 2 lags by a few cm: half
+        order = np.array([int(tk.get("order", 1)) for tk in tasks])
+        r_min = rho + margin + np.where(order == 2, 0.5, 0.25) * room
         # a tube must fit the narrowest passage between static obstacles (eq. m_obs:
         # its centre keeps r_min from every surface): at most PASSAGE_FILL of it,
         # never below the body and the smooth-min margin (feasibility refuses that)

@@ -247,12 +247,15 @@ def paper_flow(k, c, t_i, age, h, P, target, dim, literal, hold, obs_pos, obs_ve
     nx = 0.0
     ny = 0.0
     nz = 0.0
+    closest = INF          # the smallest barrier gap of eq. m_obs among the near obstacles
+    WELL_POSED = 0.04      # (0.2)^2: the tangent part of the way at least a fifth of it
     for j in range(slots):
         if not obs_mask[k, j]:
             continue
         ox, oy, oz = obstacle_at(k, j, obs_pos, obs_vel, age)
         dist = math.sqrt((ckx - ox) ** 2 + (cky - oy) ** 2 + (ckz - oz) ** 2)
         if near_obstacle(dist, obs_rad[k, j], r_max_k):
+            closest = min(closest, obstacle_gap(dist, obs_rad[k, j], r_min_k))
             ux, uy, uz = unit_or_axis(ckx - ox, cky - oy, ckz - oz, dist)
             surface = max(dist - obs_rad[k, j], floor)
             weight = 1.0 / surface - 1.0 / r_max_k
@@ -273,12 +276,18 @@ def paper_flow(k, c, t_i, age, h, P, target, dim, literal, hold, obs_pos, obs_ve
         if near_obstacle(dist, obs_rad[k, j], r_max_k):
             ux, uy, uz = unit_or_axis(dx, dy, dz, dist)
             # pass the obstacle on the side the tube's way to the goal, relative to the
-            # obstacle, takes: goal direction at the speed cap less the obstacle's
-            # velocity (a static obstacle: the goal's side), along the common normal's
-            # tangent plane (decision 4; for one obstacle the same sense)
+            # obstacle, takes (goal direction at the speed cap less the obstacle's
+            # velocity: behind a moving one), in the common normal's tangent plane
+            # (round a group of obstacles as one; for one obstacle the same sense),
+            # unless that way lies nearly along the common normal for moving ones: then
+            # the plain way, as the slight tangent would flip from step to step
+            # (decision 4)
             px, py, pz = passing_direction(gx, gy, gz, g_norm, P[k, P_VTUBE], obs_vel, k, j)
             along = px * nx + py * ny + pz * nz
-            px, py, pz = px - along * nx, py - along * ny, pz - along * nz
+            qx, qy, qz = px - along * nx, py - along * ny, pz - along * nz
+            moving = obs_vel[k, j, 0] != 0.0 or obs_vel[k, j, 1] != 0.0 or obs_vel[k, j, 2] != 0.0
+            if not moving or (qx * qx + qy * qy + qz * qz) >= WELL_POSED * (px * px + py * py + pz * pz):
+                px, py, pz = qx, qy, qz
             ax, ay, az = obstacle_term(ux, uy, uz, dist, obs_rad[k, j], r_min_k, r_max_k,
                                        floor, P[k, P_H2], P[k, P_H3], px, py, pz,
                                        math.sqrt(px * px + py * py + pz * pz), dim)
@@ -331,6 +340,13 @@ def paper_flow(k, c, t_i, age, h, P, target, dim, literal, hold, obs_pos, obs_ve
         else:
             pull, keep = 1.0 - factor, factor
         cap = h * (P[k, P_VTUBE] if P[k, P_VTUBE] < INF else P[k, P_VCAP])
+        # ... and fades as an obstacle's margin comes near (to a tenth at the margin):
+        # there the barrier terms of eq. cen_dynamic must dominate (they grow as
+        # 1/gap^3 in the paper; capped, they would tie with the goal and a tube
+        # carried by an obstacle between it and its goal would never slide off it)
+        room = r_max_k - r_min_k
+        if closest < room:
+            cap *= 0.1 + 0.9 * max(closest, 0.0) / room
         goal = pull * g_norm
         if goal > cap:
             pull *= cap / goal
