@@ -56,7 +56,7 @@ from .layout import (  # noqa: F401
     FILTER_SWEEPS, C_BRAKE, C_FF, C_SLACK, C_K1, C_K2, C_ORDER, C_RHO, C_ULIM, C_VLIM, F_LEFT_FUNNEL,
     F_LEFT_TUBE, F_OVERSHOOT, F_SATURATED, GRID_MIN_AGENTS, INF, NAN, NC, NP,
     NS, P_ACAP, P_B, P_FLOOR, P_H1, P_H2, P_H3, P_HH2, P_HH3, P_LOGS, P_MAXSTEP, P_NU, P_RMAX,
-    P_RMIN, P_S, P_TC, P_VCAP, P_VTUBE, REACH_LEAD, SLIDE_TOL, STALL_TIME, TIE_SHARE, S_ACCEL_RATIO, S_ANY_CAPPED, S_ANY_LEFT,
+    P_RMIN, P_S, P_TC, P_VCAP, P_VTUBE, ESCAPE_TIME, REACH_LEAD, SLIDE_TOL, STALL_TIME, TIE_SHARE, S_ACCEL_RATIO, S_ANY_CAPPED, S_ANY_LEFT,
     S_ANY_SAT, S_CAPPED_STEPS, S_LEFT_STEPS, S_MAX_RATIO, S_MIN_OBS_GAP, S_MIN_RADIUS,
     S_MIN_TUBE_GAP, S_REBUILDS, S_SAT_STEPS, S_SPEED_RATIO, S_STEPS, S_STILL_MAX, S_VIOL,
     S_VIOL_TOTAL, S_WORST_ACCEL_RATIO, S_WORST_OBS_GAP, S_WORST_RADIUS, S_WORST_RATIO,
@@ -80,7 +80,7 @@ from .step import (  # noqa: F401
     F_USE_GRID, HEADER, I_COLS, I_PTR, I_ROWS, NF, NI, NO, NOS, NV, NW, OS_BODY, OS_RADII,
     OS_RATIO, O_ACTION, O_CENTRES, O_FF, O_R2, O_SCRATCH, V_HIGH, V_LOW, V_MU, V_P, V_Q,
     V_TARGET, W_C, W_CTRL, W_FPAR, W_OPOS, W_ORAD, W_OSC, W_OV, W_P, W_REF, W_SCAL, W_SCRATCH,
-    W_OVEL, W_SREF, W_STILL, W_TV, W_V, W_YIELD, W_X2, W_Y, policy_step, workspace_layout)
+    W_ESCAPE, W_OVEL, W_SREF, W_STILL, W_TV, W_V, W_YIELD, W_X2, W_Y, policy_step, workspace_layout)
 from .arrays import (  # noqa: F401
     box_kernel, dprime_kernel, funnel_kernel, goal_step_kernel,
     log_weights_kernel, neighbourhoods_kernel, radii_geometry_kernel,

@@ -6,7 +6,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .layout import (FILTER_SWEEPS, INF, STALL_TIME, TIE_SHARE, NAN, P_ACAP, P_B, P_FLOOR, P_H1, P_H2, P_H3, P_HH2, P_HH3, P_LOGS,
+from .layout import (ESCAPE_TIME, FILTER_SWEEPS, INF, STALL_TIME, TIE_SHARE, NAN, P_ACAP, P_B, P_FLOOR, P_H1, P_H2, P_H3, P_HH2, P_HH3, P_LOGS,
                      P_MAXSTEP, P_NU, P_RMAX, P_RMIN, P_S, P_TC, P_VCAP, P_VTUBE, REACH_LEAD, _JIT,
                      _JIT_INLINE)
 from .scalar import (agent_dprime, agent_gap, agent_term, goal_braking, goal_factor, log_decay, near_agent,
@@ -223,7 +223,7 @@ def passing_direction(gx, gy, gz, g_norm, speed, obs_vel, k, j):
 
 @njit(**_JIT_INLINE)
 def paper_flow(k, c, t_i, age, h, P, target, dim, literal, hold, obs_pos, obs_vel, obs_rad,
-               obs_mask, ptr, idx, lw, ld, w, factor, yield_to):
+               obs_mask, ptr, idx, lw, ld, w, factor, yield_to, escape):
     """Desired displacement of tube k over one sub-step: the repulsion of eq.
     cen_dynamic at the sub-step start (avoidance capped at max_avoid_speed), then the
     exact goal flow of eq. goal (decision 2), or after t_c the way back onto eta
@@ -312,7 +312,15 @@ def paper_flow(k, c, t_i, age, h, P, target, dim, literal, hold, obs_pos, obs_ve
     px = ckx + h * (fx * sc)
     py = cky + h * (fy * sc)
     pz = ckz + h * (fz * sc)
-    if yield_to[k] >= 0.0:
+    if escape[k] > t_i and n_len > 0.0:
+        # a tube caught among moving obstacles (break_deadlocks) leaves them for a
+        # while: instead of its goal it heads along their common normal, out of the
+        # group, at its speed cap (the filter keeps it clear of them on the way)
+        speed = P[k, P_VTUBE] if P[k, P_VTUBE] < INF else P[k, P_VCAP]
+        dx = px - ckx + h * speed * nx
+        dy = py - cky + h * speed * ny
+        dz = pz - ckz + h * speed * nz
+    elif yield_to[k] >= 0.0:
         # a tube that yields (break_deadlocks) gives way: instead of its goal it backs
         # off (the filter slides it along whatever it meets on the way)
         l = int(yield_to[k])
@@ -500,7 +508,7 @@ def solve_tube(k, c, tv, age, h, theta, P, obs_pos, obs_vel, obs_rad, obs_mask, 
 @njit(**_JIT)
 def advance_tubes(c, tv, t, dt, substeps, P, target, dim, literal, hold, theta,
                   obs_pos, obs_vel, obs_rad, obs_mask, ptr, idx, ref, sref, built, skin, use_grid,
-                  want_gaps, capped, scratch, yield_to):
+                  want_gaps, capped, scratch, yield_to, escape):
     """Advance all centres c (n, 3) in place from t to t + dt; obstacles observed at t
     (positions, velocities: ``obstacle_at``).
 
@@ -581,7 +589,7 @@ def advance_tubes(c, tv, t, dt, substeps, P, target, dim, literal, hold, theta,
                 factor = goal_factor(last_tc, last_h1, t_i, h)
             dd[k, 0], dd[k, 1], dd[k, 2], braked = paper_flow(
                 k, c, t_i, age, h, P, target, dim, literal, hold, obs_pos, obs_vel, obs_rad,
-                obs_mask, ptr, idx, lw, ld, w, factor, yield_to)
+                obs_mask, ptr, idx, lw, ld, w, factor, yield_to, escape)
             if braked:
                 capped[k] = True
             for j in range(slots):
@@ -697,7 +705,8 @@ def ahead_of(c, target, k, l):
 
 
 @njit(**_JIT)
-def break_deadlocks(c, t, P, target, ptr, idx, stuck, yield_to):
+def break_deadlocks(c, t, P, target, ptr, idx, stuck, yield_to, escape, obs_pos, obs_vel,
+                    obs_rad, obs_mask):
     """The deadlock tie-break (docs/decisions.md #14). Two tubes whose barrier margins
     touch (eq. m_agent gap within a tenth of their radius room), each in the other's
     way, that have both made no progress (``stuck``: less than a quarter of the way
@@ -711,6 +720,24 @@ def break_deadlocks(c, t, P, target, ptr, idx, stuck, yield_to):
     are apart again (beyond r_max,k + r_max,l + the larger r_max) or k's t_c has
     passed. ``stuck`` (n,) is the time each tube has made no progress (policy_step)."""
     n = c.shape[0]
+    # a tube stuck beside moving obstacles (caught in a group of them, carried along)
+    # leaves them along their common normal for ESCAPE_TIME (paper_flow); static ones
+    # (walls) are left to the slides and to the tie-break below
+    for k in range(n):
+        if stuck[k] < STALL_TIME or yield_to[k] >= 0.0 or escape[k] > t or not t < P[k, P_TC]:
+            continue
+        for j in range(obs_rad.shape[1]):
+            if not obs_mask[k, j]:
+                continue
+            if obs_vel[k, j, 0] == 0.0 and obs_vel[k, j, 1] == 0.0 and obs_vel[k, j, 2] == 0.0:
+                continue
+            dx = c[k, 0] - obs_pos[k, j, 0]
+            dy = c[k, 1] - obs_pos[k, j, 1]
+            dz = c[k, 2] - obs_pos[k, j, 2]
+            if near_obstacle(math.sqrt(dx * dx + dy * dy + dz * dz), obs_rad[k, j], P[k, P_RMAX]):
+                escape[k] = t + ESCAPE_TIME
+                stuck[k] = 0.0
+                break
     for k in range(n):
         l = int(yield_to[k])
         if l >= 0:
@@ -761,7 +788,7 @@ def step_tubes_kernel(c, tv, t, dt, substeps, P, target, dim, literal, hold, the
     viol, min_obs, min_agents, ptr, idx, ref, _, _, _, _, _ = advance_tubes(
         c, tv, t, dt, substeps, P, target, dim, literal, hold, theta, obs_pos, obs_vel, obs_rad,
         obs_mask, ptr, idx, c, np.zeros(n), False, skin, use_grid, True, capped,
-        np.empty(scratch_size(n, obs_rad.shape[1])), np.full(n, -1.0))
+        np.empty(scratch_size(n, obs_rad.shape[1])), np.full(n, -1.0), np.zeros(n))
     return capped, viol, min_obs, min_agents
 
 

@@ -25,6 +25,7 @@ REACH_LEAD = 0.2
 # of the pair (the paper's narrow passage: s = 0.1 / 0.9)
 STALL_TIME = 0.5
 TIE_SHARE = 0.1
+ESCAPE_TIME = 0.5        # s a tube caught among moving obstacles heads out of them
 # out_scalars of policy_step
 S_VIOL, S_MIN_TUBE_GAP, S_MIN_OBS_GAP, S_MIN_RADIUS, S_MAX_RATIO, S_ANY_SAT, S_ANY_LEFT, \
     S_ANY_CAPPED, S_REBUILDS = range(9)

@@ -34,8 +34,8 @@ NOS = 3
 # computation at n = 20, so the policy's state lives in one float64 and one int64
 # buffer carved into these regions (views on the Python side, same views here).
 W_C, W_V, W_P, W_CTRL, W_FPAR, W_REF, W_OV, W_OSC, W_SCAL, W_Y, W_X2, W_OPOS, W_ORAD, \
-    W_SCRATCH, W_TV, W_STILL, W_SREF, W_OVEL, W_YIELD = range(19)
-NW = 19
+    W_SCRATCH, W_TV, W_STILL, W_SREF, W_OVEL, W_YIELD, W_ESCAPE = range(20)
+NW = 20
 I_ROWS, I_COLS, I_PTR = range(3)
 NI = 3
 HEADER = NW + 1 + NI + 1          # the int workspace starts with both offset tables
@@ -49,7 +49,7 @@ def workspace_layout(n, slots, ncols):
     workspace, past this table."""
     sizes_f = np.array([3 * n, NV * n * 3, n * NP, n * NC, NF, 3 * n, NO * n * 3, NOS * n, NS,
                         3 * n, 3 * n, n * slots * 3, n * slots, scratch_size(n, slots), 3 * n,
-                        3 * n, n, n * slots * 3, n])
+                        3 * n, n, n * slots * 3, n, n])
     sizes_i = np.array([n, ncols, n + 1])
     out = np.zeros(HEADER, dtype=np.int64)
     for w in range(NW):
@@ -213,7 +213,7 @@ def policy_step(batch, fws, iws, idx, flags, actions):
     viol, _, _, ptr2, idx, ref2, more, speed_ratio, accel_ratio, soft, hard = advance_tubes(
         c, tv, t, dt, substeps, P, V[V_TARGET], dim, literal, hold, fpar[F_THETA], obs_pos,
         obs_vel, obs_rad, obs_mask, ptr, idx, ref, sref, built, skin, use_grid, False, capped, work,
-        yield_to)
+        yield_to, _fregion(fws, iws, W_ESCAPE))
     if more > 0:
         ptr[:] = ptr2
         ref[:, :] = ref2
@@ -260,7 +260,8 @@ def policy_step(batch, fws, iws, idx, flags, actions):
             still[2, k] += dt
         else:
             still[2, k] = 0.0
-    break_deadlocks(c, t + dt, P, V[V_TARGET], ptr, idx, still[2], yield_to)
+    break_deadlocks(c, t + dt, P, V[V_TARGET], ptr, idx, still[2], yield_to,
+                    _fregion(fws, iws, W_ESCAPE), obs_pos, obs_vel, obs_rad, obs_mask)
     control_rows(dim, C, y, x2, out_centres, radii, ff, V[V_P], V[V_Q], V[V_MU], t_ctrl, dt,
                  V[V_LOW], V[V_HIGH], delta, action, r2, scratch, ratio, body, flags)
     for k in range(n):
