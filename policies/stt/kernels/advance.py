@@ -52,9 +52,16 @@ def pair_phi(literal, P, k, l, w, lw, ld, yield_to):
 def scratch_size(n, slots):
     """Floats of scratch radii_from_list and advance_tubes carve (one after the other):
     three weight vectors, five (n, 3) blocks, five flag/size vectors, the obstacle
-    geometry and two row tables of the velocity filter (slots + n + 1 rows each)."""
-    rows = slots + n + 1
+    geometry and two row tables of the velocity filter (filter_capacity rows each)."""
+    rows = filter_capacity(n, slots)
     return 3 * n + 15 * n + 5 * n + 4 * slots + 8 * rows + (n + slots + 1)
+
+
+@njit(**_JIT)
+def filter_capacity(n, slots):
+    """Rows of one tube's velocity filter at most: its obstacles, their pairwise hulls,
+    the speed-cut slot and its neighbours (filter_rows)."""
+    return slots + slots * (slots - 1) // 2 + 1 + n
 
 
 @njit(**_JIT)
@@ -414,6 +421,54 @@ def filter_rows(k, c, age, h, theta, P, obs_pos, obs_vel, obs_rad, obs_mask, ptr
             rows[m, 2] = uz
             rows[m, 3] = b
             m += 1
+    # two obstacles that leave (or will leave, within the sweep time) no room for the
+    # tube between them are one obstacle to it: their hull, the segment between their
+    # centres grown by the larger radius. A tube between two closing obstacles then
+    # leaves sideways while it still can, and a wall of touching balls is flat
+    for j in range(slots):
+        if not obs_mask[k, j]:
+            continue
+        oxj, oyj, ozj = obstacle_at(k, j, obs_pos, obs_vel, age)
+        for i in range(j + 1, slots):
+            if not obs_mask[k, i]:
+                continue
+            oxi, oyi, ozi = obstacle_at(k, i, obs_pos, obs_vel, age)
+            ex, ey, ez = oxi - oxj, oyi - oyj, ozi - ozj
+            wx = obs_vel[k, i, 0] - obs_vel[k, j, 0]
+            wy = obs_vel[k, i, 1] - obs_vel[k, j, 1]
+            wz = obs_vel[k, i, 2] - obs_vel[k, j, 2]
+            span = sweep_time(P, k, max(obs_rad[k, j], obs_rad[k, i]))
+            w2 = wx * wx + wy * wy + wz * wz
+            soon = 0.0
+            if w2 > 0.0:
+                soon = min(max(-(ex * wx + ey * wy + ez * wz) / w2, 0.0), span)
+            closest = math.sqrt((ex + soon * wx) ** 2 + (ey + soon * wy) ** 2
+                                + (ez + soon * wz) ** 2)
+            if closest - obs_rad[k, j] - obs_rad[k, i] >= 2.0 * r_min_k:
+                continue                 # the tube fits between them
+            e2 = ex * ex + ey * ey + ez * ez
+            f = 0.0
+            if e2 > 0.0:
+                f = ((ckx - oxj) * ex + (cky - oyj) * ey + (ckz - ozj) * ez) / e2
+                f = min(max(f, 0.0), 1.0)
+            if f == 0.0 or f == 1.0:
+                continue                 # nearest to an end: that ball's own row serves
+            dx = ckx - (oxj + f * ex)
+            dy = cky - (oyj + f * ey)
+            dz = ckz - (ozj + f * ez)
+            dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+            ux, uy, uz = unit_or_axis(dx, dy, dz, dist)
+            gap = obstacle_gap(dist, max(obs_rad[k, j], obs_rad[k, i]), r_min_k)
+            vqx = obs_vel[k, j, 0] + f * wx
+            vqy = obs_vel[k, j, 1] + f * wy
+            vqz = obs_vel[k, j, 2] + f * wz
+            b = h * (ux * vqx + uy * vqy + uz * vqz) - pair_allowance(gap, theta, h, a_k)
+            if b > -bound:
+                rows[m, 0] = ux
+                rows[m, 1] = uy
+                rows[m, 2] = uz
+                rows[m, 3] = b
+                m += 1
     hard = m + 1
     rows[m, 0] = 1.0                     # the speed-cut slot (order 2), off for now
     rows[m, 1] = 0.0
@@ -550,7 +605,7 @@ def advance_tubes(c, tv, t, dt, substeps, P, target, dim, literal, hold, theta,
     dirty = scratch[o + 2 * n:o + 3 * n]
     reach = scratch[o + 3 * n:o + 4 * n]
     o += 5 * n + 4 * slots
-    nrows = slots + n + 1
+    nrows = filter_capacity(n, slots)
     rows = scratch[o:o + 4 * nrows].reshape((nrows, 4))
     work = scratch[o + 4 * nrows:o + 8 * nrows].reshape((nrows, 4))
     violations = 0
