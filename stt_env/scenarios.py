@@ -255,7 +255,7 @@ OBSTACLE_SHARE = 1.0 / 16.0   # random_swap: moving obstacles fill this share of
 def obstacle_ball(n_obstacles, obstacle_radius, dim):
     """Radius of the central ball random_swap's orbiting obstacles stay in: the
     obstacles' volume is OBSTACLE_SHARE of it, so a tube meets a field of moving
-    obstacles, not a wall of them (with 8 obstacles of 0.4 m in 2D: 2.0 m)."""
+    obstacles, not a wall of them (with 8 obstacles of 0.4 m in 2D: 4.9 m)."""
     if n_obstacles == 0:
         return 0.0
     return obstacle_radius * (1.0 + (n_obstacles / OBSTACLE_SHARE) ** (1.0 / dim))

@@ -47,6 +47,7 @@ class TaskSpec(TypedDict):
     obstacle_radius: float      # the largest obstacle radius (0 without obstacles)
     static_gap: float           # the narrowest passage between static obstacles (inf: none)
     obstacle_coverage: float    # moving obstacles' share of the workspace (area / volume)
+    n_agents: int               # agents in the task
 
 
 @dataclass
@@ -90,6 +91,7 @@ class Task:
         bound = float(self.action_bound[k])
         return {
             "index": k,
+            "n_agents": self.n_agents,
             "scenario": self.name,
             "dim": self.dim,
             "start": self.start[k].copy(),

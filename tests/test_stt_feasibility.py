@@ -11,6 +11,7 @@ from hypothesis import example, given, settings, strategies as st
 
 from policies import make_policy
 from policies.stt import feasibility
+from policies.stt.feasibility import COVERAGE_MAX, disturbance_lag
 from policies.stt.config import guaranteed, known_bounds
 from stt_env import nav2d_v0, nav3d_v0
 from stt_apps.compare import CONDITIONS
@@ -154,7 +155,8 @@ def test_a_weak_action_bound_has_no_authority_under_randomized_dynamics():
 @given(seed=st.integers(0, 10_000), dim=st.sampled_from([2, 3]), n=st.integers(2, 7),
        condition=st.sampled_from(list(CONDITIONS)), order=st.sampled_from([1, 2]))
 def test_tubes_are_followable_never_freeze_and_stay_disjoint(seed, dim, n, condition, order):
-    """Property (Thm 1 (ii)-(iii) with bounded inputs): on random feasible tasks, in 2D and
+    """Property (Thm 1 (ii)-(iii) with bounded inputs): a random task is refused by
+    feasibility (the policy raises at reset) or, in 2D and
     3D, order 1 and 2, with and without unknown dynamics, every tube's speed stays within
     its cap, an order-2 tube is followable with its robot's guaranteed acceleration
     (follower_lag), no tube stands still short of its target for long, the tubes stay
@@ -164,6 +166,10 @@ def test_tubes_are_followable_never_freeze_and_stay_disjoint(seed, dim, n, condi
                             **CONDITION_KW[condition])
     obs, infos = env.reset(seed=seed)
     policy = make_policy("stt", env, on_infeasible="raise")
+    if not feasibility(list(env.unwrapped.specs)).feasible:       # refused: said at reset
+        with pytest.raises(ValueError, match="infeasible"):
+            policy.reset(obs, infos)
+        return
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         policy.reset(obs, infos)
@@ -261,3 +267,65 @@ def test_every_tube_is_inside_its_target_from_t_c_on_in_3d():
         result = run_episode(env, policy, seed=7002)
     assert result.summary["success"]
     assert result.certificate["reach_stay"], result.certificate["min_reach_margin"]
+
+
+def _env_specs(make, **kw):
+    env = make.parallel_env(**kw)
+    env.reset(seed=0)
+    return [env.unwrapped.task_spec(a) for a in env.possible_agents]
+
+
+def test_a_passage_narrower_than_the_smallest_tube_is_refused_by_name():
+    """Rule 4: the narrowest static gap must hold PASSAGE_FILL x the smallest tube
+    (body + funnel margin); the shipped passage and the randomized gaps from 0.7 m pass."""
+    assert feasibility(_env_specs(nav2d_v0, scenario="narrow_passage")).feasible
+    assert feasibility(_env_specs(nav2d_v0, scenario="narrow_passage", gap=0.7)).feasible
+    res = feasibility(_env_specs(nav2d_v0, scenario="narrow_passage", gap=0.34))
+    assert not res.feasible and np.all(np.isinf(res.t_c_min))
+    assert all("passage too narrow" in r for r in res.reasons)
+
+
+def test_obstacle_coverage_above_the_measured_range_is_refused():
+    spec = {**_spec(t_c=1e3), "obstacle_coverage": COVERAGE_MAX}
+    assert feasibility(spec).feasible
+    res = feasibility({**spec, "obstacle_coverage": 1.01 * COVERAGE_MAX})
+    assert not res.feasible and res.t_c_min == math.inf and "too dense" in res.reasons[0]
+
+
+def test_order2_disturbance_rate_is_checked_with_the_published_bound():
+    """Rule 6 reads w_rate_max from the task spec: the comparison's w = 0.3 passes in 3D
+    (nominal and randomized dynamics), w = 1.0 (a third of u_max) is refused; order 1
+    never lags (its input acts on the position layer)."""
+    for dyn in ("nominal", "randomized"):
+        specs = _env_specs(nav3d_v0, scenario="random_swap", n_agents=5, disturbance=0.3, dynamics=dyn)
+        assert specs[0]["w_rate_max"] > 0 and feasibility(specs).feasible
+    res = feasibility(_env_specs(nav3d_v0, scenario="random_swap", n_agents=5, disturbance=1.0))
+    assert not res.feasible and "disturbance too fast" in res.reasons[0]
+    assert feasibility(_env_specs(nav2d_v0, scenario="random_swap", n_agents=5, disturbance=1.0)).feasible
+    one = {**_spec(order=2, t_c=1e3, w_max=0.3), "w_rate_max": 0.0}
+    assert feasibility(one).feasible                   # a constant w is the authority's business
+    lag = disturbance_lag(2, 2.0, 1.0, 5.0)
+    assert math.isclose(lag, (1.0 - 0.5 * 2.0 / 5.0) / 5.0)
+
+
+def test_dense_order2_swaps_are_refused_per_dimension():
+    assert feasibility(_env_specs(nav2d_v0, scenario="random_swap", n_agents=5, order=2)).feasible
+    res = feasibility(_env_specs(nav2d_v0, scenario="random_swap", n_agents=10, order=2))
+    assert not res.feasible and "dense order-2 swap" in res.reasons[0]
+    assert feasibility(_env_specs(nav3d_v0, scenario="random_swap", n_agents=20)).feasible
+    assert feasibility(_env_specs(nav2d_v0, scenario="random_swap", n_agents=20)).feasible   # order 1
+
+
+@pytest.mark.parametrize("make, scenario, kw", [
+    (nav2d_v0, "random_swap", {"n_agents": 20, "n_obstacles": 8}),
+    (nav3d_v0, "random_swap", {"n_agents": 20, "n_obstacles": 8}),
+    (nav2d_v0, "crowd", {}), (nav3d_v0, "crowd", {}), (nav2d_v0, "arena", {}),
+    (nav2d_v0, "narrow_passage", {"social": [0.5, 0.5]})])
+def test_moving_obstacles_slower_than_half_the_authority_are_accepted(make, scenario, kw):
+    """The check is not an escape hatch: nominal scenario defaults with moving
+    obstacles (speed below A/2) are accepted."""
+    specs = _env_specs(make, scenario=scenario, **kw)
+    bounds = known_bounds(specs)
+    assert np.all(bounds["obstacle_speed"] < 0.5 * guaranteed(bounds))
+    res = feasibility(specs)
+    assert res.feasible, res.reasons

@@ -242,8 +242,8 @@ class STTConfig:
         * margin_k = ln(1 + N)/nu_k with N = plausible simultaneous neighbours
           (6 agents in 2D, 12 in 3D, + 2 obstacles): eq. rad_sol can sit that
           far below r_min (proof of Theorem part (iv)).
-          r_min = rho + margin + (r_max - rho - margin)/2, i.e. halfway
-          between the smallest radius that still holds the body and r_max.
+          r_min = rho + margin + c (r_max - rho - margin), c = 1/4 for order 1
+          and 1/2 for order 2 (docs/decisions.md #19).
         * h1: None, i.e. the order rule of ``resolve`` (h1 t_c = 1.1 for order 1,
           3 for order 2);
           v_goal = 1.5 ||s - eta|| / t_c scales the barrier gains below.
@@ -254,26 +254,12 @@ class STTConfig:
         * kappa1, kappa2, p, q, mu: None, i.e. ``gains`` (from the actuator
           bounds and dt).
         """
-        n = len(tasks)
         starts = np.array([np.asarray(tk["start"], float) for tk in tasks])
         targets = np.array([np.asarray(tk["target"], float) for tk in tasks])
-        dim = starts.shape[1]
-        d_s = np.array([float(tk.get("start_radius", np.inf)) for tk in tasks])
-        d_t = np.array([float(tk.get("target_radius", np.inf)) for tk in tasks])
         rho = np.array([float(tk.get("body_radius", 0.0)) for tk in tasks])
         t_c = np.array([float(tk["t_c"]) for tk in tasks])
-        half_sep = np.full(n, np.inf)
-        if n > 1:
-            for points in (starts, targets):
-                dist = np.linalg.norm(points[:, None] - points[None], axis=-1)
-                np.fill_diagonal(dist, np.inf)
-                half_sep = np.minimum(half_sep, 0.5 * dist.min(axis=1))
-        r_max = np.minimum.reduce([d_s, d_t, half_sep])
-        if not np.all(np.isfinite(r_max)):
-            raise ValueError("auto rule needs start_radius/target_radius for a single agent")
+        r_max, margin = auto_r_max_and_margin(tasks)
         nu = 50.0 / r_max
-        neighbours = min(n - 1, 6 if dim == 2 else 12) + 2
-        margin = math.log(1 + neighbours) / nu
         room = r_max - rho - margin
         if np.any(room <= 0.0):
             raise ValueError("auto rule: r_max must exceed body radius + ln(1+N)/nu "
@@ -286,7 +272,7 @@ class STTConfig:
         # its centre keeps r_min from every surface): at most PASSAGE_FILL of it,
         # never below the body and the smooth-min margin (feasibility refuses that)
         gap = np.array([float(tk.get("static_gap", np.inf)) for tk in tasks])
-        r_min = np.maximum(np.minimum(r_min, 0.5 * PASSAGE_FILL * gap), rho + 1.01 * margin)
+        r_min = np.maximum(np.minimum(r_min, 0.5 * PASSAGE_FILL * gap), rho + FLOOR_MARGIN * margin)
         v_goal = np.maximum(1.5 / t_c * np.linalg.norm(starts - targets, axis=1), 1e-3 * r_max)
         g = 0.25 * (r_max - r_min)
         alpha = 1.0 / (r_min + g) - 1.0 / r_max
@@ -330,6 +316,37 @@ def guaranteed(bounds: dict) -> np.ndarray:
                                 bounds["w_max"]), 0.0)
 
 
+def auto_r_max_and_margin(tasks: Sequence[Mapping[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
+    """The auto rule's r_max (Assumption 3: min of d_S, d_T and half the smallest
+    start and target separations) and funnel margin ln(1 + N)/nu, nu = 50 / r_max,
+    N = plausible simultaneous neighbours (6 agents in 2D, 12 in 3D, + 2 obstacles)."""
+    n = len(tasks)
+    starts = np.array([np.asarray(tk["start"], float) for tk in tasks])
+    targets = np.array([np.asarray(tk["target"], float) for tk in tasks])
+    dim = starts.shape[1]
+    d_s = np.array([float(tk.get("start_radius", np.inf)) for tk in tasks])
+    d_t = np.array([float(tk.get("target_radius", np.inf)) for tk in tasks])
+    half_sep = np.full(n, np.inf)
+    if n > 1:
+        for points in (starts, targets):
+            dist = np.linalg.norm(points[:, None] - points[None], axis=-1)
+            np.fill_diagonal(dist, np.inf)
+            half_sep = np.minimum(half_sep, 0.5 * dist.min(axis=1))
+    r_max = np.minimum.reduce([d_s, d_t, half_sep])
+    if not np.all(np.isfinite(r_max)):
+        raise ValueError("auto rule needs start_radius/target_radius for a single agent")
+    neighbours = min(n - 1, 6 if dim == 2 else 12) + 2
+    return r_max, math.log(1 + neighbours) * r_max / 50.0
+
+
+def smallest_r_min(tasks: Sequence[Mapping[str, Any]]) -> np.ndarray:
+    """The smallest r_min the auto rule builds: the body and the funnel margin
+    (below it eq. rad_sol cannot hold the body; feasibility rule 4)."""
+    rho = np.array([float(tk.get("body_radius", 0.0)) for tk in tasks])
+    return rho + FLOOR_MARGIN * auto_r_max_and_margin(tasks)[1]
+
+
+FLOOR_MARGIN = 1.01          # the smallest r_min keeps this multiple of the funnel margin beside the body
 PASSAGE_FILL = 0.9            # the auto rule's smallest tube fills at most this of the narrowest gap
 AUTO_LANDING_RESERVE = 0.15   # the auto rule's tubes land at 0.85 t_c (STTConfig.landing_reserve)
 

@@ -5,9 +5,10 @@ velocities and actuator limits.)
 
 ``feasibility(task)`` reads only what a task spec publishes: t_c, start s and
 target eta (the distance L = ||eta - s||), the action bound u_max, the known
-bounds g_min, f_max, w_max of the unknown dynamics (Assumption 2 and the
-disturbance) and the obstacles' speed bound.  Conditions (each failing one is a
-reason):
+bounds g_min, f_max, w_max, w_rate_max of the unknown dynamics (Assumption 2
+and the disturbance), the body radius and the obstacles' published facts
+(speed bound, narrowest static gap, coverage). Conditions (each failing one is a
+reason, named by its rule):
 
 1. authority A = g_min u_max - f_max - w_max > 0 (the input can always beat the
    drift and the disturbance, in any direction);
@@ -16,11 +17,27 @@ reason):
    order 2 (1 + detour) sqrt(6 L / (A/2)));
 3. obstacles no faster than the tube: obstacle speed <= the tube speed cap
    (order 1, A/2) or <= sqrt((A/2) r_max) (order 2: the speed from which the
-   tube still brakes within r_max).
+   tube still brakes within r_max);
+4. passages wide enough: the narrowest static gap holds the smallest tube the
+   controller builds, PASSAGE_FILL x gap / 2 >= body radius + funnel margin
+   (policies.stt.config.smallest_r_min);
+5. obstacles no denser than COVERAGE_MAX of the workspace (the densest
+   measured layouts, docs/feasibility.md);
+6. order 2, a disturbance that varies in time: the position-layer disturbance
+   of eq. sysdyn_ind changes at up to w_rate_max, which the acceleration left
+   beside the tube, (1 - TUBE_SHARE) A, cannot always cancel; the body then
+   lags its tube by up to (w_max - a_free / Omega) / Omega, Omega =
+   w_rate_max / w_max, which must stay within LAG_SHARE of the body radius;
+7. order 2, dense swaps: at most ORDER2_CROWD[dim] agents whose straight
+   start-target paths pass through one cell of side 2 r_max (``path_crowding``;
+   the largest measured that acceleration-limited tubes cross in time and
+   disjoint: 5 in 2D, 20 in 3D, docs/feasibility.md). Checked on a list of
+   specs (one spec alone does not know the others' paths).
 
 These are sufficient conditions of our discrete-time design with its margins
 (TUBE_SHARE = 1/2 of the authority for the tube, DETOUR = 1 (order 1) or 1.5
-(order 2) times the free run again for detours), not necessary ones: a task may still succeed below t_min.
+(order 2) times the free run again for detours), not necessary ones: a task may
+still succeed below t_min.
 """
 from __future__ import annotations
 
@@ -32,9 +49,13 @@ import numpy as np
 
 from stt_env.feasibility import TUBE_SHARE, authority, detour, min_prescribed_time, tube_limits
 
-from .config import known_bounds
+from .config import PASSAGE_FILL, auto_r_max_and_margin, known_bounds, smallest_r_min
 
-__all__ = ["Feasibility", "feasibility"]
+__all__ = ["Feasibility", "feasibility", "COVERAGE_MAX", "LAG_SHARE", "ORDER2_CROWD", "disturbance_lag", "path_crowding"]
+
+COVERAGE_MAX = 0.05   # obstacle area (volume) share of the workspace accepted (rule 5)
+LAG_SHARE = 0.5       # order 2: the disturbance lag may use this much of the body radius (rule 6)
+ORDER2_CROWD = {2: 5, 3: 20}   # order 2: most paths through one cell accepted, per dimension (rule 7)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -96,8 +117,87 @@ def feasibility(task: Mapping[str, Any] | Sequence[Mapping[str, Any]],
             reasons.append(
                 f"{who}obstacles move at up to {b['obstacle_speed'][k]:.3g} m/s, faster than the "
                 f"tube can leave them ({outrun[k]:.3g} m/s); no t_c is feasible")
-    t_c_min = np.where((a > 0.0) & (b["obstacle_speed"] <= outrun), t_min, np.inf)
+    lag = disturbance_lag(b["order"], a, b["w_max"], b["w_rate_max"])
+    try:
+        floor = smallest_r_min(tasks)
+    except ValueError:          # a lone spec without start/target radius: no auto tube
+        floor = np.asarray(b["rho"], float)
+    passable = 0.5 * PASSAGE_FILL * b["static_gap"]
+    crowd = path_crowding(tasks) if len(tasks) > 1 else np.ones(1, int)
+    crowd_max = np.array([ORDER2_CROWD.get(int(tk.get("dim", len(tk["start"]))), 0) for tk in tasks])
+    for k, tk in enumerate(tasks):
+        who = "" if single else f"agent {int(tk.get('index', k))}: "
+        if not a[k] > 0.0:
+            continue
+        if passable[k] < floor[k]:
+            reasons.append(
+                f"{who}passage too narrow: the narrowest static gap {b['static_gap'][k]:.3g} m holds "
+                f"a tube of radius {passable[k]:.3g} m at most ({PASSAGE_FILL:.0%} of it), below the "
+                f"body and funnel margin {floor[k]:.3g} m; no t_c is feasible")
+        if b["obstacle_coverage"][k] > COVERAGE_MAX:
+            reasons.append(
+                f"{who}obstacles too dense: they cover {b['obstacle_coverage'][k]:.1%} of the "
+                f"workspace, above the {COVERAGE_MAX:.0%} this controller is measured on")
+        if lag[k] > LAG_SHARE * b["rho"][k]:
+            reasons.append(
+                f"{who}disturbance too fast for order 2: w changes at up to "
+                f"{b['w_rate_max'][k]:.3g} m/s^2, the acceleration left beside the tube is "
+                f"{(1.0 - TUBE_SHARE) * a[k]:.3g} m/s^2; the body lags its tube by up to "
+                f"{lag[k]:.3g} m, above {LAG_SHARE:.0%} of its radius {b['rho'][k]:.3g} m")
+        if b["order"][k] == 2 and crowd[k] > crowd_max[k]:
+            reasons.append(
+                f"{who}dense order-2 swap: {crowd[k]} agents' paths cross one spot, more than "
+                f"the {crowd_max[k]} acceleration-limited tubes are measured to cross in time "
+                "in this dimension")
+    hopeless = ~(a > 0.0) | (b["obstacle_speed"] > outrun) | (passable < floor) \
+        | (b["obstacle_coverage"] > COVERAGE_MAX) | (lag > LAG_SHARE * b["rho"]) \
+        | ((b["order"] == 2) & (crowd > crowd_max))
+    t_c_min = np.where(hopeless, np.inf, t_min)
     return Feasibility(not reasons, float(t_c_min[0]) if single else t_c_min, tuple(reasons))
+
+
+def path_crowding(tasks: Sequence[Mapping[str, Any]]) -> np.ndarray:
+    """Per agent, the most agents whose straight start-target paths (sampled every
+    r_max / 2) pass through one cell of side 2 r_max that agent k's path crosses
+    (``max r_max`` of the auto rule, the tubes' size). An antipodal swap of n
+    agents gives n; linear in the total path length."""
+    starts = np.array([np.asarray(tk["start"], float) for tk in tasks])
+    targets = np.array([np.asarray(tk["target"], float) for tk in tasks])
+    try:
+        cell = 2.0 * float(np.max(auto_r_max_and_margin(tasks)[0]))
+    except ValueError:
+        return np.ones(len(tasks), int)
+    length = np.linalg.norm(targets - starts, axis=1)
+    samples = np.maximum(np.ceil(2.0 * length / (0.5 * cell)).astype(int), 1) + 1
+    owner = np.repeat(np.arange(len(tasks)), samples)
+    first = np.cumsum(samples) - samples
+    frac = (np.arange(owner.size) - first[owner]) / (samples[owner] - 1).clip(min=1)
+    points = starts[owner] + frac[:, None] * (targets - starts)[owner]
+    keys = np.floor(points / cell).astype(np.int64)
+    _, cell_id = np.unique(keys, axis=0, return_inverse=True)
+    pairs = np.unique(np.stack([cell_id.ravel(), owner], axis=1), axis=0)   # (cell, agent) once
+    per_cell = np.bincount(pairs[:, 0])
+    crowd = np.zeros(len(tasks), int)
+    np.maximum.at(crowd, pairs[:, 1], per_cell[pairs[:, 0]])
+    return crowd
+
+
+def disturbance_lag(order, a, w_max, w_rate_max):
+    """Order 2: how far the position-layer disturbance of eq. sysdyn_ind can push a
+    body from its tube when its rate exceeds the acceleration left beside the tube.
+
+    A wave of amplitude w_max and frequency Omega = w_rate_max / w_max needs an
+    acceleration w_max Omega to cancel; with a_free = (1 - TUBE_SHARE) A the body's
+    velocity follows a wave of amplitude a_free / Omega, and the rest moves the body
+    by (w_max - a_free / Omega) / Omega. 0 for order 1 (the input acts on the
+    position layer itself) and without disturbance."""
+    order, a = np.asarray(order), np.asarray(a, float)
+    w_max, w_rate_max = np.asarray(w_max, float), np.asarray(w_rate_max, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        omega = np.where(w_max > 0.0, w_rate_max / w_max, 0.0)
+        a_free = (1.0 - TUBE_SHARE) * np.maximum(a, 0.0)
+        lag = np.where(omega > 0.0, np.maximum(w_max - a_free / omega, 0.0) / omega, 0.0)
+    return np.where(order == 2, lag, 0.0)
 
 
 def check_feasible(tasks: Sequence[Mapping[str, Any]], on_infeasible: str, r_max=None) -> Feasibility:

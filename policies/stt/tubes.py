@@ -128,13 +128,14 @@ class TubeParams:
     ``max_speed`` / ``max_accel``: caps on the tube centre's total speed and
     acceleration (inf: none), so that the agent can follow its tube with its
     bounded input (docs/decisions.md #9); ``max_accel`` also sets the braking
-    rate the gap limiter allows for (decision 3).
+    rate the velocity filter allows for (decision 3).
     ``max_avoid_speed``: cap on the norm of the avoidance terms of eq.
     cen_dynamic (everything but the goal term, direction kept), so that a robot
     with bounded inputs can follow its tube (the paper assumes unbounded
-    inputs). Safety does not rest on the barriers' size but on the gap limiter
-    above, which removes only the closing component, so a tube held at a margin
-    still slides along it (docs/decisions.md #3, #9).
+    inputs). Safety does not rest on the barriers' size but on the velocity
+    filter (docs/decisions.md #3, #15): the displacement closest to the flow that
+    keeps every margin and the caps, so a tube held at a margin still slides
+    along it (docs/decisions.md #3, #9).
     """
 
     target: np.ndarray
@@ -440,8 +441,8 @@ def step_tubes(centres, t: float, dt: float, params: TubeParams, obstacles: Obst
     part (i)).  The displacement then meets the tube's acceleration and speed
     caps (``max_accel`` against ``velocities``, the tube velocities at t, zero by
     default: a tube at rest; ``max_speed``; decision 9 of docs/decisions.md) and
-    the gap limiter, which removes only the excess closing component toward each
-    margin (decision 3).  A sub-step that starts with a crossed margin is counted
+    the velocity filter, the displacement closest to the flow that keeps every
+    margin (decisions 3 and 15).  A sub-step that starts with a crossed margin is counted
     in ``StepReport.violations``; ``StepReport.velocities`` are the tube
     velocities at t + dt.
 

@@ -3,12 +3,14 @@
 Everything the policy computes per env step -- the closed-form radii (eq.
 rad_sol with eq. rad_agent and the shares of eq. SIF), the closed-form control
 (eq. Control_ras with the safeguards of docs/decisions.md #5-#6) and the tube advance
-(eq. cen_dynamic, exact goal flow, barrier gap limiter, docs/decisions.md #1-#4) --
+(eq. cen_dynamic: the paper's flow, then a velocity filter that keeps tubes
+disjoint and clear of obstacles, docs/decisions.md #1-#4, #14-#16) --
 lives in this package, as scalar helpers in the paper's notation plus loops
 over agents, obstacles and neighbour pairs, one file per concern:
 
 * ``layout``: columns of the packed parameter and output arrays, jit options;
-* ``scalar``: the paper's scalar terms, the caps and the gap limiter;
+* ``scalar``: the paper's scalar terms and the caps;
+* ``lp``: the tube velocity filter, a small linear program solved incrementally;
 * ``control``: the closed-form control of one agent (eq. Control_ras);
 * ``grid``: neighbour lists of the tube centres;
 * ``advance``: the tube advance of all agents and the radii;

@@ -655,7 +655,7 @@ def advance_tubes(c, tv, t, dt, substeps, P, target, dim, literal, hold, theta,
                     dz = c[k, 2] - oz
                     gap = obstacle_gap(math.sqrt(dx * dx + dy * dy + dz * dz), obs_rad[k, j],
                                        P[k, P_RMIN])
-                    if gap <= 0.0:
+                    if gap < 0.0:   # touching margins (gap 0, the filter's boundary) are not crossed
                         violations += 1
                     if gap < min_obs:
                         min_obs = gap
@@ -663,7 +663,7 @@ def advance_tubes(c, tv, t, dt, substeps, P, target, dim, literal, hold, theta,
                 l = idx[s]
                 if l > k:
                     gap = agent_gap(_dist(c, k, l), P[k, P_RMIN], P[l, P_RMIN])
-                    if gap <= 0.0:
+                    if gap < 0.0:   # touching margins (gap 0, the filter's boundary) are not crossed
                         violations += 1
                     if gap < listed_min:
                         listed_min = gap
