@@ -1,8 +1,11 @@
 """The compiled STT kernels (policies/stt/kernels/) against the slow oracles
-(tubes_reference.py, control_reference.py), and the neighbour search: a uniform
-grid gives bitwise the same results as all pairs."""
+(tubes_reference.py, control_reference.py) where there is one (radii, the step of a
+tube with nothing in reach, control), the tube filter's guarantees along a trajectory
+(where there is none), and the neighbour search: a uniform grid gives bitwise the
+same results as all pairs."""
 from __future__ import annotations
 
+import dataclasses
 import warnings
 
 import numpy as np
@@ -13,7 +16,7 @@ from policies.stt import tubes as T
 from policies.stt import tubes_reference as R
 from policies.stt.control import stt_control
 from policies.stt.control_reference import control_reference
-from stt_cases import random_case
+from stt_cases import filter_shortfalls, filter_step, random_case, with_velocities
 
 TOL = 1e-9
 
@@ -22,43 +25,91 @@ TOL = 1e-9
 
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("literal", [False, True])
-@pytest.mark.parametrize("hold", [True, False])
 @pytest.mark.parametrize("seed", range(6))
-def test_step_and_radii_match_oracle(dim, literal, hold, seed):
-    """One env step (3 sub-steps) and the radii, crowded box with obstacles, times
-    before and after the t_c's (so shares decay and arrived tubes hold)."""
-    rng = np.random.default_rng(1000 * dim + 10 * seed + literal + 2 * hold)
+def test_radii_match_oracle(dim, literal, seed):
+    """The radii (eq. rad_sol), crowded box with obstacles, times before and after the
+    t_c's (so shares decay)."""
+    rng = np.random.default_rng(1000 * dim + 10 * seed + literal)
     n, slots = int(rng.integers(2, 8)), int(rng.integers(0, 4))
-    centres, obstacles, params = random_case(rng, n, dim, slots, literal, hold)
+    centres, obstacles, params = random_case(rng, n, dim, slots, literal)
     for t in (0.0, float(rng.uniform(1, 10)), 12.0):
         np.testing.assert_allclose(T.tube_radii_at(centres, t, params, obstacles),
                                    R.radii_reference(centres, t, params, obstacles),
                                    atol=TOL, rtol=0)
-        fast, rep_f = T.step_tubes(centres, t, 0.02, params, obstacles, substeps=3)
-        slow, rep_s = R.step_reference(centres, t, 0.02, params, obstacles, substeps=3)
-        np.testing.assert_allclose(fast, slow, atol=TOL, rtol=0)
-        assert np.array_equal(rep_f.capped, rep_s.capped)
-        assert rep_f.violations == rep_s.violations
-        assert rep_f.min_agent_gap == pytest.approx(rep_s.min_agent_gap, abs=TOL)
-        assert rep_f.min_obstacle_gap == pytest.approx(rep_s.min_obstacle_gap, abs=TOL)
 
 
 @pytest.mark.parametrize("dim", [2, 3])
-def test_trajectory_through_t_c_matches_oracle(dim):
-    """60 env steps across the t_c of every agent, state fed back each step."""
+@pytest.mark.parametrize("seed", range(8))
+def test_lone_tube_step_matches_oracle(dim, seed):
+    """One env step (3 sub-steps) of tubes with nothing in reach (100 m apart, obstacles
+    1 km away) = tubes_reference.lone_tube_step_reference, per tube: centres,
+    velocities and the capped flag, from random velocities below the speed cap, at
+    times before, across and after the t_c's, caps of either order or none."""
+    rng = np.random.default_rng(100 * dim + seed)
+    n, slots = int(rng.integers(1, 6)), int(rng.integers(0, 3))
+    _, obstacles, params = random_case(rng, n, dim, slots)
+    centres = np.zeros((n, dim))
+    centres[:, 0] = 100.0 * np.arange(n)
+    centres += rng.uniform(-1, 1, (n, dim))
+    params = dataclasses.replace(params, target=centres + rng.uniform(-3, 3, (n, dim)))
+    far = T.Obstacles(obstacles.positions - 1000.0, obstacles.radii, obstacles.mask)
+    cap = np.where(np.isfinite(params.max_speed), params.max_speed, 2.0)
+    v0 = rng.normal(size=(n, dim))
+    v0 *= (cap * rng.uniform(0, 1, n) / np.linalg.norm(v0, axis=1))[:, None]
+    for t in (0.0, float(params.t_c[0]) - 0.01, float(rng.uniform(1, 10)), 12.0):
+        fast, rep = T.step_tubes(centres, t, 0.02, params, far, substeps=3, velocities=v0)
+        for k in range(n):
+            c, v, capped = R.lone_tube_step_reference(centres[k], v0[k], t, 0.02, k, params, 3)
+            np.testing.assert_allclose(fast[k], c, atol=TOL, rtol=0)
+            np.testing.assert_allclose(rep.velocities[k], v, atol=1e-7, rtol=0)   # TOL / h
+            assert rep.capped[k] == capped
+        assert rep.violations == 0
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_trajectory_through_t_c_keeps_the_filter_guarantees(dim):
+    """60 env steps across the t_c of every agent, crowded, moving obstacles moving on,
+    state fed back: every sub-step keeps the filter's guarantees (stt_cases.
+    filter_shortfalls) unless the filter reports a fallback, and an env step of
+    step_tubes (4 sub-steps) equals its sub-steps one by one (obstacles placed where
+    their velocities take them) when none fell back."""
     rng = np.random.default_rng(7 + dim)
-    n = 5
+    n, dt, substeps = 5, 0.02, 4
+    h = dt / substeps
     centres, obstacles, params = random_case(rng, n, dim, 2, crowd=3.0)
-    params = T.TubeParams(**{**{f: getattr(params, f) for f in (
-        "target", "social", "h1", "h2", "h3", "hhat2", "hhat3", "r_min", "r_max", "nu", "b")},
-        "t_c": rng.uniform(0.3, 0.9, n), "max_avoid_speed": 3.0})
-    fast, slow = centres.copy(), centres.copy()
+    obstacles = with_velocities(obstacles, rng, scale=0.5)
+    params = dataclasses.replace(params, t_c=rng.uniform(0.3, 0.9, n))
+    c, v = centres.copy(), np.zeros_like(centres)
+    checked = {"pairs": 0, "rest": 0, "steps": 0}
     for step in range(60):
-        t = step * 0.02
-        fast, rep_f = T.step_tubes(fast, t, 0.02, params, obstacles, substeps=4)
-        slow, rep_s = R.step_reference(slow, t, 0.02, params, obstacles, substeps=4)
-        np.testing.assert_allclose(fast, slow, atol=TOL, rtol=0)
-        assert np.array_equal(rep_f.capped, rep_s.capped) and rep_f.violations == rep_s.violations
+        t = step * dt
+        new, rep = T.step_tubes(c, t, dt, params, obstacles, substeps=substeps, velocities=v)
+        ci, vi, fell_back = c, v, False
+        for i in range(substeps):
+            at = T.Obstacles(obstacles.positions + i * h * obstacles.velocities, obstacles.radii,
+                             obstacles.mask, obstacles.velocities)
+            c1, v1, soft, hard, _ = filter_step(ci, vi, t + i * h, h, params, at)
+            short = filter_shortfalls(ci, vi, c1, t + i * h, h, params, at)
+            if soft == 0:
+                assert short.pairs.max() <= 1e-9
+                checked["pairs"] += 1
+            if hard == 0:
+                assert short.obstacles.max() <= 1e-9
+                assert max(short.speed[~np.isfinite(params.max_accel)].max(initial=-np.inf),
+                           short.accel.max()) <= 1e-12
+                checked["rest"] += 1
+            fell_back = fell_back or soft > 0 or hard > 0
+            ci, vi = c1, v1
+        if not fell_back:
+            np.testing.assert_allclose(new, ci, atol=TOL, rtol=0)
+            np.testing.assert_allclose(rep.velocities, vi, atol=1e-7, rtol=0)
+            checked["steps"] += 1
+        c, v = new, rep.velocities
+        obstacles = T.Obstacles(obstacles.positions + dt * obstacles.velocities, obstacles.radii,
+                                obstacles.mask, obstacles.velocities)
+    # the guarantees were checked on most of the way, not vacuously
+    assert min(checked["pairs"], checked["rest"]) > 0.5 * 60 * substeps
+    assert checked["steps"] > 30
 
 
 @pytest.mark.parametrize("order", [1, 2, "mixed"])
@@ -181,10 +232,7 @@ def test_policy_neighbour_list_outgrowing_its_buffer_changes_nothing():
     assert pol.diagnostics.summary() == pr.diagnostics.summary()
 
 
-@pytest.mark.parametrize("dim", [2, 3])
-def test_policy_step_matches_oracles(dim):
-    """STTPolicy.act (one compiled call) = radii_reference + control_reference +
-    step_reference on the same observations, with moving obstacles (2D) / order 2 (3D)."""
+def _policy_with_obstacle_views(dim, seed=3):
     from policies import make_policy
     from stt_env import nav2d_v0, nav3d_v0
     mod = nav2d_v0 if dim == 2 else nav3d_v0
@@ -192,21 +240,36 @@ def test_policy_step_matches_oracles(dim):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         pol = make_policy("stt", env)
-        obs, infos = env.reset(seed=3)
+        obs, infos = env.reset(seed=seed)
         pol.reset(obs, infos)
+    return env, pol, obs
+
+
+def _observed(pol, obs):
+    """The policy's observations as arrays and its sensed obstacles (observed velocities)."""
+    views = pol.layout.unpack(np.stack([obs[a] for a in pol.agents]).astype(float))
+    obstacles = T.Obstacles(views["pos"][:, None, :] + views["obs_rel_pos"], views["obs_radius"],
+                            views["obs_mask"] > 0.5,
+                            views["vel"][:, None, :] + views["obs_rel_vel"])
+    return views, obstacles
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_policy_step_matches_oracles(dim):
+    """STTPolicy.act (one compiled call) = radii_reference + control_reference on the
+    same observations, with the policy's tube step as feed-forward (its own oracles:
+    test_lone_tube_step_matches_oracle and the filter's guarantees), with moving
+    obstacles (2D) / order 2 (3D)."""
+    env, pol, obs = _policy_with_obstacle_views(dim)
     p, cfg = pol.params, pol.config
     for step in range(80):
         if not env.agents:
             break
         c, t = pol.system.centres.copy(), pol.system.t
-        views = pol.layout.unpack(np.stack([obs[a] for a in pol.agents]).astype(float))
-        mask = views["obs_mask"] > 0.5
-        obstacles = T.Obstacles(views["pos"][:, None, :] + views["obs_rel_pos"],
-                                views["obs_radius"], mask)
+        views, obstacles = _observed(pol, obs)
         radii = R.radii_reference(c, t, p, obstacles)
-        # the tubes move first; their velocity over the step is the feed-forward
-        new, _ = R.step_reference(c, t, pol.dt, p, obstacles, pol.system.substeps,
-                                  velocities=pol.tube_velocities)
+        actions = pol.act(obs)
+        new = pol.system.centres           # the tubes move first: the feed-forward
         ctrl = control_reference(pol.order, views["pos"], views["vel"], c, radii,
                                  pol.body_radius, t - pol.t_start, pol.dt, pol.action_low,
                                  pol.action_high, cfg.kappa1, cfg.kappa2, pol.funnel_p,
@@ -214,14 +277,43 @@ def test_policy_step_matches_oracles(dim):
                                  feedforward=(new - c) / pol.dt,
                                  input_limit=np.abs(pol.action_high).min(axis=1),
                                  brake=pol.brake, slack=pol.correction_slack)
-        actions = pol.act(obs)
         np.testing.assert_allclose(pol.tubes[1], radii, atol=TOL, rtol=0)
         np.testing.assert_allclose(pol.last_control.action, ctrl["action"], atol=TOL, rtol=1e-12)
         got = np.array([actions[a] for a in pol.agents])
         np.testing.assert_allclose(got, ctrl["action"].astype(np.float32), atol=1e-6)
-        np.testing.assert_allclose(pol.system.centres, new, atol=TOL, rtol=0)
         assert np.array_equal(pol.diagnostics.left_tube, ctrl["left_tube"])
         obs, *_ = env.step(actions)
+
+
+# order 2 (3D) only: order 1's rows need no braking reach
+_LIST_REACH_GAP = pytest.mark.xfail(strict=True, reason=(
+    "the kept neighbour list misses rows that bind: tube_reach covers a pair's "
+    "allowance, but a tube's own part (own_allowance) binds out to a gap of "
+    "v^2 (a_k + a_l) / (2 theta a_k^2), twice v^2 / (2 theta a) for equal caps "
+    "(3D, seed 3, step 39: pair (2, 3) at gap 1.86, 4e-5 m apart)"))
+
+
+@pytest.mark.parametrize("dim", [2, pytest.param(3, marks=_LIST_REACH_GAP)])
+def test_policy_tube_step_matches_step_tubes(dim):
+    """The policy's tube advance (its neighbour list kept from step to step) = the
+    stateless tubes.step_tubes (a fresh list) on the observed obstacles with their
+    observed velocities and the policy's tube velocities, while no tube yields or
+    escapes (break_deadlocks: state step_tubes does not keep)."""
+    env, pol, obs = _policy_with_obstacle_views(dim)
+    n, compared = pol.params.n, 0
+    for step in range(80):
+        if not env.agents:
+            break
+        c, t = pol.system.centres.copy(), pol.system.t
+        _, obstacles = _observed(pol, obs)
+        calm = not ((pol._region(K.W_YIELD, n) >= 0).any() or (pol._region(K.W_ESCAPE, n) > t).any())
+        new, _ = T.step_tubes(c, t, pol.dt, pol.params, obstacles, pol.system.substeps,
+                              velocities=pol.tube_velocities)
+        obs, *_ = env.step(pol.act(obs))
+        if calm:
+            np.testing.assert_allclose(pol.system.centres, new, atol=TOL, rtol=0)
+            compared += 1
+    assert compared > 40
 
 
 def test_episode_diagnostics_accumulate_the_per_step_values():

@@ -1,6 +1,7 @@
 """Tube synthesis: paper equations, decisions of docs/decisions.md, safety properties."""
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 
@@ -13,7 +14,7 @@ from policies.stt import tubes as T
 from policies.stt import tubes_reference as R
 from policies.stt import feasibility
 from policies.stt.config import STTConfig
-from stt_cases import random_case
+from stt_cases import filter_shortfalls, filter_step, random_case, with_velocities
 
 FAST = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 # STT_EXAMPLES=200 runs the random-task property test longer than CI does.
@@ -374,42 +375,122 @@ def test_one_step_never_closes_more_than_theta_of_a_gap(gap, angle, gain, seed):
     assert report.violations == 0
 
 
-@FAST
-@given(st.floats(0.0, np.pi), st.floats(0.05, 3.0), st.floats(0.5, 1.0), st.floats(0.0, 2 * np.pi),
-       st.floats(0.2, 5.0))
-def test_braking_for_a_margin_keeps_the_acceleration_cap_when_it_can(angle, speed, frac, turn,
-                                                                     a_cap):
-    """Decision 9 with the limiter of decision 3.  The limiter removes only the closing
-    component, which used to leave the tangential acceleration the caps allowed on top
-    of the braking the margin needs (tube accelerations of 1.13 x the cap in the median
-    3D episode, up to 13 x at n = 20).  A margin whose allowance shrank by less than
-    the cap can brake in one sub-step: the result respects the margin exactly and
-    stays within the acceleration cap (to the 1 % the three alternations leave)."""
-    from policies.stt import kernels as K
-    h = 0.005
-    u = np.array([np.cos(angle), np.sin(angle), 0.0])           # unit normal of the margin
-    tangent = np.array([-u[1], u[0], 0.0])
-    v = speed * np.array([np.cos(turn), np.sin(turn), 0.0])
-    reach = a_cap * h * h                                        # the cap's displacement change
-    allow = max(-float(u @ v) * h - 0.5 * frac * reach, 0.0)     # shrank since the last sub-step
-    # the caps let the candidate accelerate sideways at the full cap
-    delta = (v + a_cap * h * tangent) * h
-    rows = np.zeros((1, 5))
-    rows[0, 1:4], rows[0, 4] = u, allow
-    dx, dy, dz, _ = K.project_closing(rows, 1, *delta)
-    dx, dy, dz = K.accel_within_limiter(rows, 1, dx, dy, dz, *v, h, a_cap)
-    out = np.array([dx, dy, dz])
-    assert -float(u @ out) <= allow * (1 + 1e-9) + 1e-15
-    assert np.linalg.norm(out - v * h) <= 1.01 * reach
+# --------------------------------------------------------------------------
+# the velocity filter (docs/decisions.md #3, #9, #15): what each sub-step guarantees
+# --------------------------------------------------------------------------
+def _velocities_below_the_caps(rng, params):
+    """Random tube velocities at most the speed cap (2 m/s where there is none)."""
+    n, dim = params.n, params.dim
+    cap = np.where(np.isfinite(params.max_speed), params.max_speed, 2.0)
+    v = rng.normal(size=(n, dim))
+    return v * (cap * rng.uniform(0.0, 1.0, n) / np.linalg.norm(v, axis=1))[:, None]
+
+
+def _filter_case(n, dim, slots, literal, hold, moving, crowd, seed):
+    rng = np.random.default_rng(seed)
+    centres, obstacles, params = random_case(rng, n, dim, slots, literal, hold, crowd=crowd)
+    if moving:
+        obstacles = with_velocities(obstacles, rng)
+    return rng, centres, obstacles, params, _velocities_below_the_caps(rng, params)
+
+
+filter_cases = st.tuples(st.integers(1, 7), st.sampled_from([2, 3]), st.integers(0, 3),
+                         st.booleans(), st.booleans(), st.booleans(), st.floats(1.5, 4.0),
+                         st.integers(0, 100_000))
+
+
+@settings(FAST, max_examples=60)
+@given(filter_cases, st.floats(0.0, 12.0), st.sampled_from([0.005, 0.02]))
+def test_filter_sub_step_keeps_the_margins_and_the_caps(case, t, h):
+    """One sub-step from a random crowded state (crossed margins, moving obstacles,
+    caps of either order or none), checked from its inputs alone (stt_cases.
+    filter_shortfalls): unless a tube broke a pair's part (soft), every pair's gap
+    keeps 1 - theta (2 - phi_kl - phi_lk) of itself (1 - theta with summing shares);
+    unless an obstacle row outgrew the caps (hard), every obstacle gap, at the
+    obstacle's predicted position, keeps 1 - theta of the gap to its path, order 1
+    moves at most min(r_min/2, v_cap h), order 2 changes its velocity by at most a h;
+    with neither, an order-2 tube that senses no obstacle keeps its speed cap."""
+    rng, c0, obstacles, params, v0 = _filter_case(*case)
+    c1, _, soft, hard, _ = filter_step(c0, v0, t, h, params, obstacles)
+    short = filter_shortfalls(c0, v0, c1, t, h, params, obstacles)
+    if soft == 0:
+        assert short.pairs.max(initial=-np.inf) <= 1e-9
+    if hard == 0:
+        assert short.obstacles.max(initial=-np.inf) <= 1e-9
+        assert short.accel.max(initial=-np.inf) <= 1e-12
+        order1 = ~np.isfinite(params.max_accel)
+        assert short.speed[order1].max(initial=-np.inf) <= 1e-12
+        if soft == 0:
+            alone = ~obstacles.mask.any(axis=1)
+            assert short.speed[alone].max(initial=-np.inf) <= 1e-12
+
+
+@settings(FAST, max_examples=40)
+@given(filter_cases, st.floats(0.0, 12.0))
+def test_filter_step_does_not_depend_on_the_order_of_the_agents(case, t):
+    """The first pass gives every tube its own part of each pair (docs/decisions.md
+    #3), so relabelling the agents relabels the result (to rounding), over a whole
+    env step of 3 sub-steps, when no tube needed a repair or a fallback."""
+    rng, c0, obstacles, params, v0 = _filter_case(*case)
+    perm = rng.permutation(params.n)
+    swapped = dataclasses.replace(params, **{
+        f.name: getattr(params, f.name)[perm] for f in dataclasses.fields(params)
+        if isinstance(getattr(params, f.name), np.ndarray)})
+    vel = obstacles.velocities
+    moved = T.Obstacles(obstacles.positions[perm], obstacles.radii[perm], obstacles.mask[perm],
+                        None if vel is None else vel[perm])
+    a = filter_step(c0, v0, t, 0.02, params, obstacles, substeps=3)
+    b = filter_step(c0[perm], v0[perm], t, 0.02, swapped, moved, substeps=3)
+    assume(a[2] == a[3] == b[2] == b[3] == 0)
+    np.testing.assert_allclose(b[0], a[0][perm], atol=1e-12, rtol=0)
+    np.testing.assert_allclose(b[1], a[1][perm], atol=1e-9, rtol=0)
+    assert np.array_equal(b[4], a[4][perm])
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("excess", [1.5, 4.0])
+def test_an_obstacle_row_beyond_the_caps_grows_the_ball_to_the_authority_and_no_further(
+        dim, excess):
+    """Decision 9: an order-2 tube heading for an obstacle faster than its acceleration
+    cap a can brake within the obstacle row's allowance, h sqrt(2 theta a gap) here,
+    gets up to the whole authority 2a (hard is counted): when the cap's best braking
+    misses the allowance by 1.5 a h^2, 2a meets the row (and the gap keeps 1 - theta of
+    itself); when it misses by 4 a h^2, the tube brakes at exactly 2a and the row stays
+    broken (soft is counted too: no point of the ball met the hard rows)."""
+    a, h, gap, r_o, r_min, theta = 1.5, 0.005, 0.01, 0.3, 0.3, 0.5
+    allow = min(theta * gap, h * math.sqrt(2.0 * theta * a * gap))   # pair_allowance
+    speed = (allow + excess * a * h * h) / h          # the cap's best braking misses by excess
+    e = np.zeros(dim)
+    e[0] = 1.0
+    params = _params(np.array([[20.0] + [0.0] * (dim - 1)]), [10.0], [0.5], h2=0.1, h3=0.1,
+                     r_min=r_min, r_max=r_min + 0.3, max_accel=a, max_speed=10.0,
+                     max_avoid_speed=10.0)
+    obstacles = T.Obstacles.shared([e * (r_o + r_min + gap)], [r_o], 1)
+    c0, v0 = np.zeros((1, dim)), speed * e[None]
+    c1, _, soft, hard, capped = filter_step(c0, v0, 0.0, h, params, obstacles)
+    short = filter_shortfalls(c0, v0, c1, 0.0, h, params, obstacles)
+    braking = float(np.linalg.norm(c1 - c0 - v0 * h)) / (a * h * h)
+    approach = float((c1 - c0)[0, 0])                 # toward the obstacle
+    assert hard == 1 and capped[0]
+    assert 1.0 < braking <= 2.0 + 1e-9
+    if excess < 2.0:
+        assert soft == 0 and approach <= allow + 1e-12
+        assert short.obstacles.max() <= 1e-12
+    else:
+        assert soft == 1 and approach > allow
+        assert braking == pytest.approx(2.0, abs=1e-9)
+        assert approach == pytest.approx(speed * h - 2.0 * a * h * h, abs=1e-12)
 
 
 # --------------------------------------------------------------------------
-# vectorised vs reference (oracle for later kernels)
+# vectorised vs reference
 # --------------------------------------------------------------------------
 @FAST
 @given(st.integers(1, 5), st.sampled_from([2, 3]), st.integers(0, 4), st.floats(0.0, 12.0),
        st.booleans(), st.integers(0, 100_000))
-def test_vectorised_matches_reference(n, dim, slots, t, literal, seed):
+def test_vectorised_shares_radii_and_repulsion_match_reference(n, dim, slots, t, literal, seed):
+    """pairwise_shares, tube_radii and repulsion_velocity against the per-agent loops of
+    tubes_reference (the step itself: the filter tests above and test_stt_kernels)."""
     rng = np.random.default_rng(seed)
     # a crowded box so neighbourhoods, near-margin and crossed-margin cases all occur
     centres, obstacles, params = random_case(rng, n, dim, slots, literal=literal)
@@ -422,13 +503,6 @@ def test_vectorised_matches_reference(n, dim, slots, t, literal, seed):
     fast = T.repulsion_velocity(geom, params, T.centre_shares(phi, t, params), params.target - centres)
     slow = R.repulsion_reference(centres, t, params, obstacles)
     assert np.allclose(fast, slow, rtol=1e-9, atol=1e-9)
-    new_fast, rep_fast = T.step_tubes(centres, t, 0.02, params, obstacles, substeps=3)
-    new_slow, rep_slow = R.step_reference(centres, t, 0.02, params, obstacles, substeps=3)
-    assert np.allclose(new_fast, new_slow, atol=1e-9, rtol=0)
-    assert np.array_equal(rep_fast.capped, rep_slow.capped)
-    assert rep_fast.violations == rep_slow.violations
-    assert rep_fast.min_agent_gap == pytest.approx(rep_slow.min_agent_gap, abs=1e-9)
-    assert rep_fast.min_obstacle_gap == pytest.approx(rep_slow.min_obstacle_gap, abs=1e-9)
 
 
 def test_sub_step_displacement_cap_is_half_r_min_as_documented():
@@ -455,22 +529,25 @@ def test_sub_step_displacement_cap_is_half_r_min_as_documented():
 @pytest.mark.parametrize("order, g_min, f_max, w_max", [(1, 1.0, 0.0, 0.0), (1, 0.5, 0.4, 0.3),
                                                          (2, 1.0, 0.0, 0.0), (2, 0.5, 0.4, 0.3)])
 def test_tube_speed_and_acceleration_caps_follow_the_documented_rules(order, g_min, f_max, w_max):
-    """docs/decisions.md #9, derived here from the task (not from the parameter object):
-    A = g_min u_max - f_max - w_max; order 1: |c'| <= A / 2; order 2: |c''| <= A / 2
-    and |c'| <= 4 L / t_c (L the travel).  A lone tube with a short t_c runs into the
-    caps: they hold at every sub-step and they bind (it reaches 95 % of them)."""
+    """docs/decisions.md #9 and #18, derived here from the task (not from the parameter
+    object): A = g_min u_max - f_max - w_max; order 1: |c'| <= A / 2; order 2:
+    |c''| <= A / 2 and |c'| <= 4 L / t_land (L the travel, t_land = (1 - landing
+    reserve) t_c).  A lone tube with a short t_c runs into the caps: they hold at every
+    step and they bind (it reaches 95 % of them).  The caps are the filter's ball
+    (#15), so for order 2 the acceleration cap is the harder one: a tube handed 3 x
+    the speed cap slows down at exactly the acceleration cap, step by step, until it
+    is back under the speed cap."""
     u_max, L = 3.0, 12.0
     t_c = 0.8 * L / (0.5 * (g_min * u_max - f_max - w_max)) if order == 1 else 6.0
     tasks = [dict(start=np.zeros(2), target=np.array([L, 0.0]), start_radius=1.0,
                   target_radius=1.0, t_c=t_c, social=0.5, body_radius=0.1, order=order,
                   action_low=-np.full(2, u_max), action_high=np.full(2, u_max), dt=0.02,
                   g_min=g_min, f_max=f_max, w_max=w_max)]
-    A = g_min * u_max - f_max - w_max                     # the documented rule
-    speed_cap = 0.5 * A if order == 1 else 4.0 * L / t_c
-    accel_cap = math.inf if order == 1 else 0.5 * A
     cfg = STTConfig.auto(tasks).resolve(tasks)
+    A = g_min * u_max - f_max - w_max                     # the documented rules
+    speed_cap = 0.5 * A if order == 1 else 4.0 * L / ((1.0 - cfg.landing_reserve) * t_c)
+    accel_cap = math.inf if order == 1 else 0.5 * A
     params = cfg.tube_params(tasks)
-    h = 0.02 / cfg.substeps
     c, v = np.zeros((1, 2)), np.zeros((1, 2))
     speeds, accels = [], []
     for i in range(int(t_c / 0.02)):
@@ -484,8 +561,19 @@ def test_tube_speed_and_acceleration_caps_follow_the_documented_rules(order, g_m
     if order == 2:
         # over an env step the velocity changes by at most the cap x dt (the sub-steps add up)
         assert max(accels) <= accel_cap * (1 + 1e-9)
-        # and a tube handed 3 x the speed cap is brought down to it at once
-        fast = np.array([[3.0 * speed_cap, 0.0]])
-        _, rep = T.step_tubes(np.zeros((1, 2)), 0.0, 0.02, params, T.Obstacles.empty(1, 2),
-                              substeps=cfg.substeps, velocities=fast)
-        assert 0.95 * speed_cap <= np.linalg.norm(rep.velocities) <= speed_cap * (1 + 1e-9)
+        v = np.array([[3.0 * speed_cap, 0.0]])
+        c = np.zeros((1, 2))
+        braking_steps = 0
+        for i in range(int(2.0 * speed_cap / (accel_cap * 0.02)) + 2):
+            c, rep = T.step_tubes(c, 0.02 * i, 0.02, params, T.Obstacles.empty(1, 2),
+                                  substeps=cfg.substeps, velocities=v)
+            before, after = float(np.linalg.norm(v)), float(np.linalg.norm(rep.velocities))
+            v = rep.velocities
+            slowest = before - accel_cap * 0.02
+            if slowest <= speed_cap:      # back under the cap within this step
+                assert slowest - 1e-9 <= after <= speed_cap * (1 + 1e-9)
+                break
+            assert after == pytest.approx(slowest, abs=1e-9)   # braking at the full cap
+            braking_steps += 1
+        assert np.linalg.norm(v) <= speed_cap * (1 + 1e-9)
+        assert braking_steps == int(2.0 * speed_cap / (accel_cap * 0.02))

@@ -1,10 +1,13 @@
 """Slow, readable per-agent reference of the tube synthesis (test oracle).
 
 Plain loops in the paper's notation (agent k, obstacle j, neighbour l), no
-numpy broadcasting tricks.  It implements exactly the same mathematics and
-the same decisions of docs/decisions.md as ``tubes.py`` (which must agree with it to
-1e-9) and is meant as the oracle for later accelerated kernels.  Never use
-it on a hot path.
+numpy broadcasting tricks, written from the paper and docs/decisions.md rather
+than from the kernels: the shares (eq. SIF), the radii (eq. rad_sol), the
+repulsion terms of eq. cen_dynamic and the step of a tube with nothing in reach
+(goal flow, caps and the velocity filter's ball).  ``tubes.py`` and the kernels
+must agree with it to 1e-9.  The step among neighbours and obstacles (the
+velocity filter's rows) has no oracle: tests/test_stt_tubes.py checks what it
+guarantees instead.  Never use it on a hot path.
 """
 from __future__ import annotations
 
@@ -12,10 +15,11 @@ import math
 
 import numpy as np
 
-from .tubes import SLIDE_TOL, Obstacles, StepReport, TubeParams
+from .kernels.layout import SLIDE_BAND
+from .tubes import SLIDE_TOL, Obstacles, TubeParams
 
 __all__ = ["shares_reference", "radii_reference", "repulsion_reference",
-           "step_reference", "tangential_reference"]
+           "lone_tube_step_reference", "tangential_reference"]
 
 
 def _decay(t_c_k, t, b):
@@ -142,11 +146,12 @@ def repulsion_reference(centres, t, params: TubeParams, obstacles: Obstacles):
             u = _unit(c_k - o_j)
             m = [x * max(dist, floor) / gap**3 for x in u]                      # eq. m_obs
             v = tangential_reference(m)
-            # slide towards the goal (tubes.obstacle_slide_sign)
+            # slide towards the goal (docs/decisions.md #4): +1, turning to -1 over a
+            # cosine band SLIDE_BAND once the goal lies behind (cosine below -SLIDE_TOL)
             to_goal = params.target[k] - c_k
             scale = _norm(np.array(v)) * _norm(to_goal)
             cos = sum(v[i] * to_goal[i] for i in range(dim)) / scale if scale > 0 else 0.0
-            sense = min(max(1.0 + (cos + SLIDE_TOL) / SLIDE_TOL, -1.0), 1.0)
+            sense = min(max(1.0 + 2.0 * (cos + SLIDE_TOL) / SLIDE_BAND, -1.0), 1.0)
             v = [sense * x for x in v]
             for i in range(dim):
                 normal[i] += params.h2[k] * m[i] * alpha
@@ -174,6 +179,7 @@ def repulsion_reference(centres, t, params: TubeParams, obstacles: Obstacles):
 
 
 def _goal_reference(c_k, t, h, k, params):
+    """c_k carried by the exact flow of eq. goal over [t, t + h] (docs/decisions.md #2)."""
     if t >= params.t_c[k]:
         return np.array(c_k, dtype=float)
     ratio = min(max((params.t_c[k] - t - h) / (params.t_c[k] - t), 0.0), 1.0)
@@ -181,135 +187,78 @@ def _goal_reference(c_k, t, h, k, params):
     return params.target[k] + (c_k - params.target[k]) * factor
 
 
-def _allowance(gap, fraction, h, brake):
-    """Largest approach a sub-step may make toward a margin (docs/decisions.md #3)."""
-    allow = fraction * max(gap, 0.0)
-    if math.isfinite(brake):
-        allow = min(allow, h * math.sqrt(2.0 * brake * fraction * max(gap, 0.0)))
-    return allow
+def _ball_point(d, centre, radius):
+    """The point of the ball |x - centre| <= radius nearest d."""
+    off = d - centre
+    dist = _norm(off)
+    return np.array(d, dtype=float) if dist <= radius else centre + off * (radius / dist)
 
 
-def _follow_caps(delta, velocity, to_goal, h, a_cap, v_cap):
-    """Goal braking, acceleration and speed caps of one sub-step (decision 9)."""
-    delta = np.array(delta, dtype=float)
-    limited = False
-    d = _norm(to_goal)
-    if math.isfinite(a_cap) and d > 0.0:
-        along = float(np.dot(delta, to_goal)) / d
-        allow = h * math.sqrt(2.0 * a_cap * d)
-        if along > allow:
-            delta = delta - (along - allow) / d * np.asarray(to_goal, float)
-            limited = True
-    if math.isfinite(a_cap):
-        dv = delta / h - velocity
-        if _norm(dv) > a_cap * h:
-            delta = (velocity + dv * (a_cap * h / _norm(dv))) * h
-            limited = True
-    if math.isfinite(v_cap) and _norm(delta) > v_cap * h:
-        delta = delta * (v_cap * h / _norm(delta))
-        limited = True
-    return delta, limited
+def _ball_and_cut_point(d, centre, radius, u, cap):
+    """The point of the ball nearest d with u . x <= cap (|u| = 1); None if there is none."""
+    lift = float(np.dot(u, centre)) - cap        # how far the ball's centre lies past the cut
+    if lift > radius:
+        return None
+    x = _ball_point(d, centre, radius)
+    if float(np.dot(u, x)) <= cap:
+        return x
+    # the cut binds: the nearest point of the disc where its plane meets the ball
+    on_plane = d - (float(np.dot(u, d)) - cap) * u
+    return _ball_point(on_plane, centre - lift * u, math.sqrt(radius * radius - lift * lift))
 
 
-def _project(delta, rows, passes=3):
-    """Remove the excess closing component toward each margin, then scale (decision 3).
-    rows: (unit u, allowance) pairs."""
-    delta = np.array(delta, dtype=float)
-    changed = False
-    for _ in range(passes):
-        moved = False
-        for u, allow in rows:
-            approach = -float(np.dot(u, delta))
-            if approach > allow:
-                delta = delta + (approach - allow) * np.asarray(u)
-                moved = True
-        if not moved:
-            break
-        changed = True
-    slack = 1e-9 * _norm(delta)      # rounding of a removed excess is no excess
-    scale = 1.0
-    for u, allow in rows:
-        approach = -float(np.dot(u, delta))
-        if approach > allow + slack:
-            scale = min(scale, allow / approach)
-    if scale < 1.0:
-        delta = delta * scale
-        changed = True
-    return delta, changed
+def lone_tube_step_reference(centre, velocity, t, dt, k, params: TubeParams, substeps=1):
+    """Tube k's step when nothing is in reach (no neighbour, no obstacle row can bind),
+    by the rules of docs/decisions.md #2, #9, #11, #15; per sub-step of length h:
 
+    1. the flow: before t_c the exact goal flow of eq. goal, (eta - c)(1 - factor),
+       after t_c the way back onto eta, eta - c; at most v h long (v the speed cap,
+       else max_avoid_speed);
+    2. order 2 (finite acceleration cap a): its component toward eta at most
+       h sqrt(2 a |eta - c|) (it brakes onto eta);
+    3. the velocity filter's ball: order 1 the point of |Delta| <= min(max_step, v h)
+       nearest the flow; order 2 that of |Delta - u h| <= a h^2 (u the last
+       velocity), then, while |Delta| exceeds min(max_step, v h) (twice at most),
+       the nearest point of the ball with Delta . e <= min(max_step, v h), e the
+       direction of the last result (none if the ball lies beyond that cut).
 
-def _accel_within_limiter(delta, rows, velocity, h, a_cap, passes=3):
-    """Acceleration cap and limiter alternated, the limiter last (decision 9)."""
-    if not math.isfinite(a_cap):
-        return delta
-    for _ in range(passes):
-        dv = delta / h - velocity
-        if _norm(dv) <= a_cap * h * (1.0 + 1e-9):
-            break
-        delta = (velocity + dv * (a_cap * h / _norm(dv))) * h
-        delta, _ = _project(delta, rows)
-    return delta
-
-
-def step_reference(centres, t, dt, params: TubeParams, obstacles: Obstacles, substeps=1,
-                   velocities=None):
-    """Same contract as ``tubes.step_tubes``, agent by agent."""
-    n = params.n
-    centres = np.array(centres, dtype=float)
-    velocities = np.zeros_like(centres) if velocities is None else np.array(velocities, float)
+    Returns (centre, velocity, capped): capped when step 2 or 3 changed the flow."""
+    c = np.array(centre, dtype=float)
+    u = np.array(velocity, dtype=float)
     h = dt / substeps
-    theta = params.gap_fraction
-    capped = np.zeros(n, dtype=bool)
-    violations = 0
-    min_obs_gap = math.inf
-    min_agent_gap = math.inf
+    a, v_cap = params.max_accel[k], params.max_speed[k]
+    step = min(params.max_step[k], v_cap * h)
+    goal_cap = h * (v_cap if math.isfinite(v_cap) else params.max_avoid_speed[k])
+    capped = False
     for i in range(substeps):
         t_i = t + i * h
-        repulsion = repulsion_reference(centres, t_i, params, obstacles)
-        new = centres.copy()
-        for k in range(n):
-            c_k = centres[k]
-            push = repulsion[k]
-            if _norm(push) > params.max_avoid_speed[k]:      # TubeParams.max_avoid_speed
-                push = push * (params.max_avoid_speed[k] / _norm(push))
-            if t_i >= params.t_c[k]:
-                # after t_c: back onto eta, still yielding to pushes (docs/decisions.md #11)
-                delta = params.target[k] - c_k + h * push
-            else:
-                # repulsion first, then the exact goal flow (lands on eta at t_c)
-                delta = _goal_reference(c_k + h * push, t_i, h, k, params) - c_k
-            delta, limited = _follow_caps(delta, velocities[k], params.target[k] - c_k, h,
-                                          params.max_accel[k], params.max_speed[k])
-            if _norm(delta) > params.max_step[k]:
-                delta = delta * (params.max_step[k] / _norm(delta))
-                limited = True
-            brake = params.max_accel[k]
-            rows = []
-            for j in range(obstacles.slots):
-                if not obstacles.mask[k, j]:
-                    continue
-                diff = c_k - obstacles.positions[k, j]
-                gap = _norm(diff) - (obstacles.radii[k, j] + params.r_min[k])
-                if gap <= 0.0:
-                    violations += 1
-                min_obs_gap = min(min_obs_gap, gap)
-                rows.append((_unit(diff), _allowance(gap, theta, h, brake)))
-            for l in range(n):
-                if l == k:
-                    continue
-                diff = c_k - centres[l]
-                gap = _norm(diff) - (params.r_min[k] + params.r_min[l])
-                if l > k:
-                    if gap <= 0.0:
-                        violations += 1
-                    min_agent_gap = min(min_agent_gap, gap)
-                rows.append((_unit(diff), _allowance(gap, 0.5 * theta, h, brake)))
-            delta, projected = _project(delta, rows)
-            if projected:
-                delta = _accel_within_limiter(delta, rows, velocities[k], h, brake)
-            if limited or projected:
-                capped[k] = True
-            velocities[k] = delta / h
-            new[k] = c_k + delta
-        centres = new
-    return centres, StepReport(capped, violations, min_obs_gap, min_agent_gap, velocities)
+        to_goal = params.target[k] - c
+        if t_i >= params.t_c[k]:
+            flow = to_goal.copy()
+        else:
+            flow = _goal_reference(c, t_i, h, k, params) - c
+        if _norm(flow) > goal_cap:
+            flow = flow * (goal_cap / _norm(flow))
+        d = _norm(to_goal)
+        if math.isfinite(a) and d > 0.0:
+            along = float(np.dot(flow, to_goal)) / d
+            allow = h * math.sqrt(2.0 * a * d)
+            if along > allow:
+                flow = flow - (along - allow) / d * to_goal
+                capped = True
+        if math.isfinite(a):
+            delta = _ball_point(flow, u * h, a * h * h)
+            for _ in range(2):
+                if _norm(delta) <= step * (1.0 + 1e-9):
+                    break
+                cut = _ball_and_cut_point(flow, u * h, a * h * h, delta / _norm(delta), step)
+                if cut is None:
+                    break
+                delta = cut
+        else:
+            delta = _ball_point(flow, np.zeros_like(flow), step)
+        if np.abs(delta - flow).sum() > 1e-12 * (1.0 + np.abs(flow).sum()):
+            capped = True
+        u = delta / h
+        c = c + delta
+    return c, u, capped
