@@ -93,9 +93,9 @@ def filter_shortfalls(c0, v0, c1, t, h, params, obstacles) -> Shortfalls:
       (1 - theta (2 - phi_kl - phi_lk)) g: each tube closes at most its part,
       1 - phi of theta g, and the shares add up to one unless literal; a crossed
       gap (g < 0) so reopens by theta of its depth at least;
-    * obstacles: the gap to the obstacle where its velocity takes it, o + v h, keeps
-      1 - theta of the gap to its path ahead (the ray o + s v, s >= 0, which holds
-      every point the filter may take as the obstacle's);
+    * obstacles: the gap to the obstacle where its velocity takes it, o + v h, becomes
+      at least 1 - theta of the gap to its path over the sweep time T (o + s v,
+      0 <= s <= T; T = (r_o + r_min) / v_cap, order 2 at least sqrt(2 (r_o + r_min)/a));
     * speed: |Delta| <= min(max_step, v_cap h);
     * accel (order 2): |Delta - v0 h| <= a h^2."""
     theta = params.gap_fraction
@@ -112,13 +112,18 @@ def filter_shortfalls(c0, v0, c1, t, h, params, obstacles) -> Shortfalls:
     vel = np.zeros_like(obstacles.positions) if vel is None else vel
     rel = c0[:, None, :] - obstacles.positions
     speed2 = np.einsum("kmd,kmd->km", vel, vel)
-    ahead = np.where(speed2 > 0.0, np.maximum(np.einsum("kmd,kmd->km", rel, vel), 0.0)
-                     / np.where(speed2 > 0.0, speed2, 1.0), 0.0)
-    ray_gap = np.linalg.norm(rel - ahead[..., None] * vel, axis=-1) - obstacles.radii \
-        - r_min[:, None]
+    # the sweep time of docs/decisions.md #3: r_o + r_min sideways at the speed cap,
+    # order 2 at least from rest at the acceleration cap
+    side = obstacles.radii + r_min[:, None]
+    with np.errstate(divide="ignore"):
+        span = np.maximum(side / params.max_speed[:, None],
+                          np.sqrt(2.0 * side / params.max_accel[:, None]))
+    ahead = np.where(speed2 > 0.0, np.clip(np.einsum("kmd,kmd->km", rel, vel)
+                                           / np.where(speed2 > 0.0, speed2, 1.0), 0.0, span), 0.0)
+    path_gap = np.linalg.norm(rel - ahead[..., None] * vel, axis=-1) - side
     new_gap = np.linalg.norm(c1[:, None, :] - (obstacles.positions + h * vel), axis=-1) \
         - obstacles.radii - r_min[:, None]
-    obs = np.where(obstacles.mask, (1.0 - theta) * ray_gap - new_gap, -np.inf)
+    obs = np.where(obstacles.mask, (1.0 - theta) * path_gap - new_gap, -np.inf)
     delta = c1 - c0
     step = np.minimum(params.max_step, params.max_speed * h)
     speed = np.linalg.norm(delta, axis=1) - step

@@ -387,10 +387,27 @@ def _velocities_below_the_caps(rng, params):
 
 
 def _filter_case(n, dim, slots, literal, hold, moving, crowd, seed):
+    """A random crowded case; tubes 0 and 1 meet head-on at a small gap, and tube 2
+    (else 0) heads for its first obstacle at a small gap, so that rows bind."""
     rng = np.random.default_rng(seed)
     centres, obstacles, params = random_case(rng, n, dim, slots, literal, hold, crowd=crowd)
     if moving:
         obstacles = with_velocities(obstacles, rng)
+    target = params.target.copy()
+    u = rng.normal(size=dim)
+    u /= np.linalg.norm(u)
+    if n >= 2:
+        margin = params.r_min[0] + params.r_min[1]
+        centres[1] = centres[0] + u * (margin + rng.uniform(1e-4, 0.05))
+        target[0], target[1] = centres[0] + 3.0 * u, centres[1] - 3.0 * u
+    k = 2 if n >= 3 else 0
+    if slots and obstacles.mask[k, 0]:
+        side = obstacles.radii[k, 0] + params.r_min[k]
+        centres[k] = obstacles.positions[k, 0] + u * (side + rng.uniform(1e-4, 0.05))
+        target[k] = centres[k] - 3.0 * u
+        if moving:                              # ... and the obstacle heads for the tube
+            obstacles.velocities[k, 0] = u * rng.uniform(0.0, 2.0)
+    params = dataclasses.replace(params, target=target)
     return rng, centres, obstacles, params, _velocities_below_the_caps(rng, params)
 
 
