@@ -402,7 +402,9 @@ def test_task_policy_needs_an_env_that_publishes_task_specs():
 # --- issue 18: deadlock resolution, tuning, literal mode ------------------------
 # tests/data/baselines_literal_actions.npz holds the actions of the baselines as they
 # were before issue 18 (commit 7fadbc7), recorded with exactly the loop of
-# _literal_actions below (seed 2, 200 steps, the three cases of LITERAL_CASES).
+# _literal_actions below (seed 2, 200 steps, the three cases of LITERAL_CASES). The
+# "2d-o2-obst" entries are literal mode's actions on random_swap's current obstacle
+# layout (two obstacles now orbit inside obstacle_ball, starts kept clear of it).
 LITERAL_FIXTURE = Path(__file__).parent / "data" / "baselines_literal_actions.npz"
 LITERAL_CASES = {
     "2d": (nav2d_v0, dict(scenario="random_swap", n_agents=5)),
