@@ -189,7 +189,9 @@ def test_spaces_defaults_and_metadata():
     assert nav2d_v0.parallel_env(scenario="swap_circle", obs_neighbors=0).unwrapped.obs_layout.n_neighbors == 0
     randomized = nav3d_v0.parallel_env(scenario="random_swap", n_agents=2, dynamics="randomized")
     assert randomized.unwrapped.known_bounds() == pytest.approx(
-        {"g_min": 0.5, "f_max": 0.3 * np.sqrt(3), "w_max": 0.0})
+        {"g_min": 0.5, "f_max": 0.3 * np.sqrt(3), "w_max": 0.0, "w_rate_max": 0.0})
+    disturbed = nav3d_v0.parallel_env(scenario="random_swap", n_agents=2, disturbance=0.2)
+    assert disturbed.unwrapped.known_bounds()["w_rate_max"] == pytest.approx(3.0 * np.sqrt(3) * 0.2)
     assert randomized.unwrapped.comfort_distance == 0.5
 
 

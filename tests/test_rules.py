@@ -31,7 +31,7 @@ def _true_pairs(c, r_max):
                                           (nav2d_v0, kernels.GRID_MIN_AGENTS + 2, 0)])
 def test_stt_neighbour_list_holds_every_true_neighbour_at_every_step(mod, n, seed):
     """The Verlet rule (kernels.build_neighbour_list / list_still_valid): a list built
-    with r_max,k + r_max,l + skin stays in use while no centre moved more than skin/2,
+    with at least r_max,k + r_max,l + skin stays in use while no centre moved more than skin/2,
     and then holds every pair within r_max,k + r_max,l. Checked against brute force
     after every step of a recorded episode, on the list the next step will use."""
     kw = dict(layout="disc", swap="pairs") if n >= kernels.GRID_MIN_AGENTS else {}
@@ -58,11 +58,12 @@ def test_stt_neighbour_list_holds_every_true_neighbour_at_every_step(mod, n, see
             used += 1
             assert true <= listed, f"missing true neighbours {sorted(true - listed)[:5]}"
             checked_pairs += len(true)
-            # and the list is the rule's: exactly the pairs within r_max,k + r_max,l + skin of ref
+            # and the list holds the rule's pairs, those within r_max,k + r_max,l + skin of
+            # ref (more where the tubes' speeds need a longer reach, docs/decisions.md #16)
             dist = np.linalg.norm(ref[:, None] - ref[None], axis=-1)
             rule = {(int(k), int(l)) for k, l in zip(*np.nonzero(dist <= r_max[:, None] + r_max + skin))
                     if k != l}
-            assert listed == rule
+            assert rule <= listed
         else:
             rebuilt += 1
     assert used > 50 and rebuilt >= 1 and checked_pairs > 0, (used, rebuilt, checked_pairs)

@@ -285,15 +285,7 @@ def test_policy_step_matches_oracles(dim):
         obs, *_ = env.step(actions)
 
 
-# order 2 (3D) only: order 1's rows need no braking reach
-_LIST_REACH_GAP = pytest.mark.xfail(strict=True, reason=(
-    "the kept neighbour list misses rows that bind: tube_reach covers a pair's "
-    "allowance, but a tube's own part (own_allowance) binds out to a gap of "
-    "v^2 (a_k + a_l) / (2 theta a_k^2), twice v^2 / (2 theta a) for equal caps "
-    "(3D, seed 3, step 39: pair (2, 3) at gap 1.86, 4e-5 m apart)"))
-
-
-@pytest.mark.parametrize("dim", [2, pytest.param(3, marks=_LIST_REACH_GAP)])
+@pytest.mark.parametrize("dim", [2, 3])
 def test_policy_tube_step_matches_step_tubes(dim):
     """The policy's tube advance (its neighbour list kept from step to step) = the
     stateless tubes.step_tubes (a fresh list) on the observed obstacles with their

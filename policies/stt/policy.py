@@ -50,6 +50,8 @@ class STTDiagnostics:
     left_tube_steps: int = 0          # steps where some body was not inside its tube
     barrier_violations: int = 0       # crossed barrier margins (docs/decisions.md #3), summed
     capped_steps: int = 0             # steps where a tube displacement was limited
+    filter_relaxed: int = 0           # tube sub-steps whose filter broke a pair's part (#15)
+    filter_forced: int = 0            # tube sub-steps whose obstacle rows outgrew the caps (#15)
     tube_speed_ratio: float = 0.0     # max_k |dc_k/dt| / speed cap (this step)
     tube_accel_ratio: float = 0.0     # max_k |d2c_k/dt2| / acceleration cap (this step)
     worst_tube_speed_ratio: float = 0.0   # episode maxima of the two (<= 1: followable)
@@ -499,6 +501,8 @@ class STTPolicy:
             left_tube_steps=int(scalars[kernels.S_LEFT_STEPS]),
             barrier_violations=int(scalars[kernels.S_VIOL_TOTAL]),
             capped_steps=int(scalars[kernels.S_CAPPED_STEPS]),
+            filter_relaxed=int(scalars[kernels.S_FILTER_SOFT]),
+            filter_forced=int(scalars[kernels.S_FILTER_HARD]),
             worst_error_ratio=float(scalars[kernels.S_WORST_RATIO]),
             worst_tube_gap=float(scalars[kernels.S_WORST_TUBE_GAP]),
             worst_obstacle_gap=float(scalars[kernels.S_WORST_OBS_GAP]),

@@ -152,19 +152,20 @@ def own_allowance(gap, theta, h, a_k, a_l, phi):
 
 
 @njit(**_JIT_INLINE)
-def tube_reach(P, k, speed, theta, h):
-    """How far beyond r_min tube k's neighbour list must look (docs/decisions.md #3): no
-    pair farther apart than the two reaches can bind the filter within one sub-step
+def tube_reach(P, k, speed, theta, h, a_max):
+    """How far beyond r_min tube k's neighbour list must look (docs/decisions.md #3, #16):
+    no pair farther apart than the two reaches can bind the filter within one sub-step
     while the tubes are no faster than ``speed`` -- theta times the gap covers the
-    sub-step bounds, and the braking speed sqrt(2 theta a gap) the speeds (a pair's bound
-    splits into per-tube terms: (U_k + U_l)^2 / (a_k + a_l) <= U_k^2/a_k + U_l^2/a_l).
+    sub-step bounds, and tube k's own braking part of any pair, h a_k sqrt(2 theta gap
+    / (a_k + a_l)) (own_allowance), binds only below the gap v^2 (a_k + a_l) / (2 theta
+    a_k^2), with a_l at most ``a_max``, the largest acceleration cap of the tubes.
     At least r_max - r_min, the reach of eq. neighborhood."""
     u = sub_step_bound(P, k, speed, h)
     e = max(P[k, P_RMAX] - P[k, P_RMIN], u / theta)
     a = P[k, P_ACAP]
     if a < INF:
         v = speed + a * h
-        e = max(e, v * v / (2.0 * theta * a))
+        e = max(e, v * v * (a + a_max) / (2.0 * theta * a * a))
     return P[k, P_RMIN] + e
 
 
@@ -175,10 +176,14 @@ def list_reach(P, tv, theta, h, sref, reach):
     the reach (tube_reach) into ``reach``: a list built with these reaches holds every
     pair the velocity filter can need until some tube outgrows its speed
     (outgrew_list) or moves more than skin / 2."""
+    a_max = 0.0
+    for k in range(P.shape[0]):
+        if P[k, P_ACAP] < INF and P[k, P_ACAP] > a_max:
+            a_max = P[k, P_ACAP]
     for k in range(P.shape[0]):
         v = math.sqrt(tv[k, 0] ** 2 + tv[k, 1] ** 2 + tv[k, 2] ** 2)
         sref[k] = v + P[k, P_ACAP] * REACH_LEAD if P[k, P_ACAP] < INF else 0.0
-        reach[k] = tube_reach(P, k, sref[k], theta, h)
+        reach[k] = tube_reach(P, k, sref[k], theta, h, a_max)
 
 
 @njit(**_JIT_INLINE)
@@ -560,6 +565,11 @@ def solve_tube(k, c, tv, age, h, theta, P, obs_pos, obs_vel, obs_rad, obs_mask, 
     return status, emergency
 
 
+# a margin counts as crossed below -CROSS_TOL x its size: the filter puts tubes on its
+# boundary, where rounding leaves gaps of -1e-16 m that are touching, not crossing
+CROSS_TOL = 1e-9
+
+
 @njit(**_JIT)
 def advance_tubes(c, tv, t, dt, substeps, P, target, dim, literal, hold, theta,
                   obs_pos, obs_vel, obs_rad, obs_mask, ptr, idx, ref, sref, built, skin, use_grid,
@@ -655,7 +665,7 @@ def advance_tubes(c, tv, t, dt, substeps, P, target, dim, literal, hold, theta,
                     dz = c[k, 2] - oz
                     gap = obstacle_gap(math.sqrt(dx * dx + dy * dy + dz * dz), obs_rad[k, j],
                                        P[k, P_RMIN])
-                    if gap < 0.0:   # touching margins (gap 0, the filter's boundary) are not crossed
+                    if gap < -CROSS_TOL * P[k, P_RMIN]:   # touching is not crossing
                         violations += 1
                     if gap < min_obs:
                         min_obs = gap
@@ -663,7 +673,7 @@ def advance_tubes(c, tv, t, dt, substeps, P, target, dim, literal, hold, theta,
                 l = idx[s]
                 if l > k:
                     gap = agent_gap(_dist(c, k, l), P[k, P_RMIN], P[l, P_RMIN])
-                    if gap < 0.0:   # touching margins (gap 0, the filter's boundary) are not crossed
+                    if gap < -CROSS_TOL * (P[k, P_RMIN] + P[l, P_RMIN]):
                         violations += 1
                     if gap < listed_min:
                         listed_min = gap
