@@ -23,12 +23,12 @@ robot that yields a channel and later stops short of its target still counts).
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
 
 from train.common import _kv, _parse_seeds, giveway_stats, path_excess, scenario_kwargs, task_label  # noqa: F401
+from stt_apps.jsonio import dumps as strict_dumps
 
 
 def halfway_times(times: np.ndarray, positions: np.ndarray, start: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -258,7 +258,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         stem = "eval_" + task_label(args.scenario, args.dim, n_agents)
-        (out / f"{stem}.json").write_text(json.dumps({"env_kwargs": env_kw, "results": rows}, indent=2))
+        (out / f"{stem}.json").write_text(strict_dumps({"env_kwargs": env_kw, "results": rows}, indent=2))
         _figure(rows, out / f"{stem}.png", title)
         from policies import make_policy
         from stt_apps.evaluation import run_episode

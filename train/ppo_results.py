@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from train.common import _parse_seeds
+from stt_apps.jsonio import dumps as strict_dumps
 
 #: targets (strict TRAS success, collision-free), nominal dynamics, no obstacles: {(dim, n): (success, cf)}
 TARGETS = {(2, 5): (0.90, 0.95), (2, 10): (0.75, 0.90), (2, 20): (0.50, 0.80), (3, 5): (0.80, None),
@@ -148,7 +149,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
             rec = done.get((*job, paths[job[0]] or "shipped", args.allow_unseen_obstacles))
             if rec is None:
                 rec = run_job(*job, paths[job[0]], args.allow_unseen_obstacles)
-                sink.write(json.dumps(rec) + "\n")
+                sink.write(strict_dumps(rec) + "\n")
                 sink.flush()
             records.append(rec)
             if not args.no_progress and (i + 1) % 25 == 0:

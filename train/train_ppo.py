@@ -52,6 +52,7 @@ from pathlib import Path
 import numpy as np
 
 from train.common import _kv, _parse_seeds, giveway_stats, path_excess, scenario_kwargs, task_label  # noqa: E402,F401
+from stt_apps.jsonio import dumps as strict_dumps
 
 DEFAULT_REWARD = {"progress": 1.0, "reach": 10.0, "collision": 5.0, "late": 1.0, "proximity": 10.0}
 
@@ -407,7 +408,7 @@ def train(cfg: dict, progress: bool = True) -> dict:
     run_cfg = {k: v for k, v in cfg.items() if k != "_cli"}
     run_cfg["env_kwargs"] = env_kwargs(cfg)
     for stem in (f"{name}_best", f"{name}_final"):
-        (out / f"{stem}.json").write_text(json.dumps(run_cfg, indent=2, default=str))
+        (out / f"{stem}.json").write_text(strict_dumps(run_cfg, indent=2, default=str))
 
     curve: list[dict] = list(state.get("curve", []))
     stopped_early: dict = {}
@@ -420,7 +421,7 @@ def train(cfg: dict, progress: bool = True) -> dict:
     def save_state(next_eval) -> None:
         """The whole run so far: model with optimiser and counts, curve, best, next evaluation."""
         model.save(last_zip)
-        state_path.write_text(json.dumps({"timesteps": int(model.num_timesteps), "curve": curve, "best": best,
+        state_path.write_text(strict_dumps({"timesteps": int(model.num_timesteps), "curve": curve, "best": best,
                                           "next_eval": next_eval,
                                           "wall_seconds": round(time.perf_counter() - t_start, 1)},
                                          default=float))
@@ -528,7 +529,7 @@ def train(cfg: dict, progress: bool = True) -> dict:
                      "stable_baselines3": stable_baselines3.__version__, "numpy": np.__version__},
     }
     record.pop("_cli", None)
-    (out / f"{name}.json").write_text(json.dumps(record, indent=2, default=str))
+    (out / f"{name}.json").write_text(strict_dumps(record, indent=2, default=str))
     venv.close()
     return record
 
@@ -627,7 +628,7 @@ def train_curriculum(cfg: dict, progress: bool = True) -> dict:
         "command": "python -m train.train_ppo " + " ".join(sys.argv[1:]) if cfg.get("_cli") else None}
     record["env_steps_done"] = record["timesteps_done"] * cfg["action_repeat"]
     record.pop("_cli", None)
-    (out / f"{name}.json").write_text(json.dumps(record, indent=2, default=str))
+    (out / f"{name}.json").write_text(strict_dumps(record, indent=2, default=str))
     _write_curve(curve, out / f"{name}_curve.csv", out / f"{name}_curve.png", name)
     return record
 

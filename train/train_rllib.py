@@ -19,9 +19,9 @@ steps sampled and the mean episode return) and the algorithm checkpoint.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from train.common import task_parser
+from stt_apps.jsonio import dumps as strict_dumps
 
 ENV_NAME = "stt_env_parallel"
 
@@ -72,13 +72,13 @@ def train(config, iterations: int = 2, out: str | Path | None = None) -> dict:
             history.append({"iteration": it,
                             "env_steps": int(runners.get("num_env_steps_sampled_lifetime", 0)),
                             "episode_return_mean": runners.get("episode_return_mean")})
-            print(json.dumps(history[-1]), flush=True)
+            print(strict_dumps(history[-1]), flush=True)
         record = {"config": config.env_config, "history": history}
         if out is not None:
             out = Path(out)
             out.mkdir(parents=True, exist_ok=True)
             algo.save_to_path(str((out / "checkpoint").resolve()))
-            (out / "train.json").write_text(json.dumps(record, indent=2, default=str))
+            (out / "train.json").write_text(strict_dumps(record, indent=2, default=str))
     finally:
         algo.stop()
     return record

@@ -20,10 +20,10 @@ and mean cost per agent-step of the collected batch).
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 from train.common import task_parser
+from stt_apps.jsonio import dumps as strict_dumps
 
 
 def make_env(scenario: str = "random_swap", n_agents: int = 5, dim: int = 2, seed: int = 0, **kw):
@@ -129,7 +129,7 @@ def train(scenario: str = "random_swap", n_agents: int = 5, dim: int = 2, *, ite
                         "mean_reward": float(batch["next", "agent", "reward"].mean()),
                         "mean_cost": float(batch["next", "agent", "info", "cost"].mean()),
                         "wall_s": round(time.perf_counter() - start, 2)})
-        print(json.dumps(history[-1]), flush=True)
+        print(strict_dumps(history[-1]), flush=True)
     collector.shutdown()
     record = {"config": config, "history": history,
               "versions": {"torch": torch.__version__, "torchrl": torchrl.__version__}}
@@ -138,7 +138,7 @@ def train(scenario: str = "random_swap", n_agents: int = 5, dim: int = 2, *, ite
         out.mkdir(parents=True, exist_ok=True)
         torch.save({"actor": actor.state_dict(), "critic": value.state_dict(), "config": config},
                    out / "policy.pt")
-        (out / "train.json").write_text(json.dumps(record, indent=2))
+        (out / "train.json").write_text(strict_dumps(record, indent=2))
     return record
 
 
