@@ -50,6 +50,8 @@ class STTDiagnostics:
     left_tube_steps: int = 0          # steps where some body was not inside its tube
     barrier_violations: int = 0       # crossed barrier margins (docs/decisions.md #3), summed
     capped_steps: int = 0             # steps where a tube displacement was limited
+    filter_relaxed: int = 0           # tube sub-steps whose filter broke a pair's part (#15)
+    filter_forced: int = 0            # tube sub-steps whose obstacle rows outgrew the caps (#15)
     tube_speed_ratio: float = 0.0     # max_k |dc_k/dt| / speed cap (this step)
     tube_accel_ratio: float = 0.0     # max_k |d2c_k/dt2| / acceleration cap (this step)
     worst_tube_speed_ratio: float = 0.0   # episode maxima of the two (<= 1: followable)
@@ -271,7 +273,7 @@ class STTPolicy:
         present, views, y, x2, obstacles = self._observed(obs)
         t0 = 0.0
         if "time_to_go" in views and present:
-            t0 = float(self.params.t_c[present[0]] - views["time_to_go"][0].reshape(-1)[0])
+            t0 = float(tasks[present[0]]["t_c"]) - float(views["time_to_go"][0].reshape(-1)[0])
             t0 = round(t0 / self.dt) * self.dt
         self.system = TubeSystem(self.params, starts, t0, cfg.substeps)
         self.t_start = t0
@@ -324,12 +326,12 @@ class STTPolicy:
             V[slot] = pad(value)
         # columns of pos, vel, obs_rel_pos, obs_radius, obs_mask in an observation
         probe = self._unpack_batch(np.arange(obs_size, dtype=np.float64)[None, :])
-        names = ["pos", "vel"] + (["obs_rel_pos", "obs_radius", "obs_mask"]
+        names = ["pos", "vel"] + (["obs_rel_pos", "obs_rel_vel", "obs_radius", "obs_mask"]
                                   if "obs_radius" in probe else [])
         cols = np.concatenate(
             [np.asarray(probe[key][0], dtype=np.float64).reshape(-1) for key in names]
         ).round().astype(np.int64)
-        slots = (cols.size - 2 * dim) // (dim + 2)
+        slots = (cols.size - 2 * dim) // (2 * dim + 2)
         # one float and one int workspace (kernels.workspace_layout); the attributes
         # below are views into them, so the compiled step reads and writes them in place
         layout = kernels.workspace_layout(n, slots, cols.size)
@@ -354,6 +356,7 @@ class STTPolicy:
         f[kernels.F_SKIN] = 0.5 * float(params.r_max.max())
         f[kernels.F_USE_GRID] = float(kernels.use_grid_for(n))
         region(kernels.W_REF, n, 3)[:] = self._k_centres
+        region(kernels.W_YIELD, n)[:] = -1.0         # nobody yields (kernels.break_deadlocks)
         self._k_rows[:] = np.arange(n)
         self._k_rows_all = True          # rows hold 0..n-1 (the env's usual dict)
         iregion(kernels.I_COLS)[:] = cols
@@ -498,6 +501,8 @@ class STTPolicy:
             left_tube_steps=int(scalars[kernels.S_LEFT_STEPS]),
             barrier_violations=int(scalars[kernels.S_VIOL_TOTAL]),
             capped_steps=int(scalars[kernels.S_CAPPED_STEPS]),
+            filter_relaxed=int(scalars[kernels.S_FILTER_SOFT]),
+            filter_forced=int(scalars[kernels.S_FILTER_HARD]),
             worst_error_ratio=float(scalars[kernels.S_WORST_RATIO]),
             worst_tube_gap=float(scalars[kernels.S_WORST_TUBE_GAP]),
             worst_obstacle_gap=float(scalars[kernels.S_WORST_OBS_GAP]),
