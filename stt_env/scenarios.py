@@ -433,7 +433,12 @@ def _raise_to_feasible(raw: dict, order: int, n: int, bounds: dict) -> None:
     # the scenario's (a controller's feasibility check says so)
     need = np.where(np.isfinite(need), np.ceil(need * 10.0) / 10.0, 0.0)   # 0.1 s above
     old = check.per_agent("t_c", raw["t_c"], n, -check.LARGE, check.LARGE)
-    new = np.maximum(old, need.max() if np.ndim(raw["t_c"]) == 0 else need)
+    if np.ndim(raw["t_c"]) == 0:
+        new = np.maximum(old, need.max())                 # a common t_c stays common
+    else:
+        # staggered times stay staggered: all shift by the largest shortfall, so the
+        # differences between the agents' t_c (their priorities) are kept
+        new = old + max(float(np.max(need - old)), 0.0)
     if np.any(new > old):
         raw["t_c"] = float(new[0]) if np.ndim(raw["t_c"]) == 0 else new
         raw["horizon"] = float(raw["horizon"]) + float(new.max() - old.max())
@@ -476,7 +481,8 @@ def make(name: str, dim: int | None = None, rng: np.random.Generator | int | Non
     unless ``t_c`` is given, each default prescribed time is raised to the
     shortest one a tube the agent can follow needs with these bounds and its
     action bound (:func:`stt_env.feasibility.min_prescribed_time`; a common t_c
-    stays common), and the horizon by as much.  The scenario's own value stays
+    stays common, staggered ones shift together by the largest shortfall so their
+    differences stay), and the horizon by as much.  The scenario's own value stays
     whenever it is feasible (docs/feasibility.md)."""
     builder, allowed_dims = _BUILDERS[check_name(name)]
     dim = allowed_dims[0] if dim is None else check.integer("dim", dim)

@@ -335,3 +335,22 @@ def test_moving_obstacles_slower_than_half_the_authority_are_accepted(make, scen
     assert np.all(bounds["obstacle_speed"] < 0.5 * guaranteed(bounds))
     res = feasibility(specs)
     assert res.feasible, res.reasons
+
+
+@pytest.mark.parametrize("make, scenario", [(nav2d_v0, "swap_circle"), (nav3d_v0, "swap_cube")])
+@pytest.mark.parametrize("kw", [{}, {"dynamics": "randomized"}, {"dynamics": "randomized", "disturbance": 0.3}])
+def test_staggered_default_t_c_stay_staggered_when_raised(make, scenario, kw):
+    """A scenario whose prescribed times differ per agent keeps their differences when
+    its defaults are raised to feasible ones (all shift by the largest shortfall);
+    every agent's own t_c is then feasible and the horizon covers the latest."""
+    import stt_env.scenarios as S
+
+    env = make.parallel_env(scenario=scenario, **kw)
+    env.reset(seed=0)
+    task = env.unwrapped.task
+    paper = S.make(scenario, task.dim, 0).t_c                  # without known bounds: as built
+    shift = task.t_c - paper
+    assert np.all(shift >= 0.0) and np.ptp(shift) < 1e-9       # one shift for all
+    assert np.ptp(task.t_c) == pytest.approx(np.ptp(paper)) and np.ptp(paper) > 0
+    assert feasibility([env.unwrapped.task_spec(a) for a in env.possible_agents]).feasible
+    assert env.unwrapped.max_cycles * env.unwrapped.dt >= task.t_c.max()
