@@ -169,7 +169,7 @@ def test_spaces_defaults_and_metadata():
     env = nav2d_v0.parallel_env(scenario="swap_circle")  # 8 agents, horizon 5 + 7 + 3 s
     assert env.agents == [] and env.unwrapped.overlays == {} and env.unwrapped.step_arrays == {}
     base = env.unwrapped
-    assert base.metadata["name"] == "nav2d_v0" and base.max_cycles == 750
+    assert base.metadata["name"] == "nav2d_v0" and base.max_cycles == 820
     assert base.obs_layout.n_neighbors == 6 and base.obs_layout.n_obstacles == 0
     space = env.observation_space("agent_0")
     assert space.shape == (base.obs_layout.size,) and space.dtype == np.float32

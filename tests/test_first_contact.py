@@ -46,7 +46,7 @@ def test_paper_preset_h1_warns_only_without_a_tube_speed_cap():
     from policies.stt import STTConfig, check_assumptions
     from stt_env import scenarios
 
-    tasks = scenarios.specs("swap_circle", rng=0)
+    tasks = scenarios.specs("swap_circle", rng=0, t_c=5.0 + np.arange(8))   # the paper's t_c
     cfg = STTConfig.for_tasks(tasks)
     assert np.any(cfg.resolve(tasks).h1 * np.array([t["t_c"] for t in tasks]) <= 1.0)  # the paper's h1
     with warnings.catch_warnings():
