@@ -7,7 +7,7 @@ Each case is a scenario with its keywords; each seed one episode. A task the che
 refuses is counted with its rule (and run only with --run-refused); an accepted one
 is run with the STT policy and must end in strict TRAS success with the tube
 certificate holding. Prints one line per case (accepted, of those failed, refused
-and why) and, with --out, writes feasibility_battery.md there. The table of
+and why) and writes feasibility_battery.md into --out (default out/benchmarks). The table of
 docs/feasibility.md comes from this script.
 """
 from __future__ import annotations
@@ -76,7 +76,7 @@ def main(argv=None):
     p.add_argument("--seeds", default="6000-6004", help="A-B or a,b,c (default 6000-6004)")
     p.add_argument("--cases", default=None, help="comma-separated case numbers (1-based); default all")
     p.add_argument("--run-refused", action="store_true", help="run refused tasks too (counted apart)")
-    p.add_argument("--out", default=None, help="write feasibility_battery.md into this directory")
+    p.add_argument("--out", default="out/benchmarks", help="directory for feasibility_battery.md (default out/benchmarks; --out docs/benchmarks rewrites the shipped table)")
     args = p.parse_args(argv)
     if "-" in args.seeds:
         lo, hi = (int(x) for x in args.seeds.split("-"))

@@ -6,7 +6,7 @@ STT hold on them?
 Rebuilds the task of every STT record of an `stt-env compare` run (same scenario,
 cell, condition and seed), asks the feasibility check, and prints per cell: episodes,
 accepted, accepted and held (strict success with the tube certificate), refused and
-refused but held. With --out, writes sweep_feasibility.md there.
+refused but held, and writes sweep_feasibility.md into --out (default out/benchmarks).
 """
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ from stt_apps.compare import Job, _make_env  # noqa: E402
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("episodes", help="episodes.jsonl of an stt-env compare run")
-    p.add_argument("--out", default=None, help="write sweep_feasibility.md into this directory")
+    p.add_argument("--out", default="out/benchmarks", help="directory for sweep_feasibility.md (default out/benchmarks; --out docs/benchmarks rewrites the shipped table)")
     args = p.parse_args(argv)
     cells = collections.defaultdict(lambda: [0, 0, 0, 0, 0])
     for line in Path(args.episodes).read_text().splitlines():

@@ -24,6 +24,11 @@ min_clearance_obstacles  smallest gap between a body and an obstacle (m)
 act_ms_mean, _std      policy time per step for all agents (ms), the first call
                        excluded (it may load compiled kernels or warm up torch)
 first_act_ms           that first call, reported apart
+lateral_deviation      per agent, the largest distance of its body from the
+                       straight segment from its start to its target (m)
+yield_share            of a pair (k, l), k's part of their lateral deviations,
+                       dev_k / (dev_k + dev_l): who gave way, to compare with
+                       the paper's phi_kl = s_k / (s_k + s_l) (eq. SIF)
 =====================  =====================================================
 
 Means over arrived agents are ``None`` when no agent arrived.
@@ -72,6 +77,27 @@ def episode_metrics(result, target, target_radius) -> dict:
         "min_clearance_obstacles": float(s["min_clearance_obstacles"]),
         **act_times(result),
     }
+
+
+def lateral_deviation(positions, start, target) -> np.ndarray:
+    """Per agent, the largest distance of its recorded positions ``(T, n, d)`` from the
+    segment from ``start (n, d)`` to ``target (n, d)`` (a zero-length segment: from
+    the start point)."""
+    p = np.asarray(positions, float)
+    a, b = np.asarray(start, float), np.asarray(target, float)
+    ab = b - a
+    length2 = np.einsum("ni,ni->n", ab, ab)
+    along = np.einsum("tni,ni->tn", p - a[None], ab) / np.where(length2 > 0.0, length2, 1.0)
+    along = np.clip(np.where(length2 > 0.0, along, 0.0), 0.0, 1.0)
+    nearest = a[None] + along[..., None] * ab[None]
+    return np.linalg.norm(p - nearest, axis=-1).max(axis=0)
+
+
+def yield_share(deviation, k: int, l: int, min_total: float = 0.0) -> float | None:
+    """k's share of the pair's lateral deviation, dev_k / (dev_k + dev_l); ``None`` when
+    the two deviated by ``min_total`` or less together (no encounter to share)."""
+    dk, dl = float(deviation[k]), float(deviation[l])
+    return dk / (dk + dl) if dk + dl > max(min_total, 0.0) else None
 
 
 def fmt_length(x, unit: str = "") -> str:

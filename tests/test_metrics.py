@@ -49,3 +49,23 @@ def test_no_arrival_gives_none_and_a_contact_is_no_deadlock():
     m = episode_metrics(res, target, radius)
     assert m["arrived"] == 0.0 and m["arrival_over_tc"] is None and m["reach_minus_tc"] is None
     assert m["deadlock"] is False and m["collision_free"] is False
+
+
+def test_lateral_deviation_is_the_farthest_point_from_the_straight_path():
+    from stt_apps.metrics import lateral_deviation, yield_share
+
+    start = np.array([[0.0, 0.0], [10.0, 0.0]])
+    target = np.array([[10.0, 0.0], [0.0, 0.0]])
+    t = np.linspace(0.0, 1.0, 101)
+    bump = np.sin(np.pi * t)
+    path0 = np.stack([10 * t, 0.3 * bump], axis=1)           # agent 0 swerves 0.3 m
+    path1 = np.stack([10 - 10 * t, -0.1 * bump], axis=1)     # agent 1 swerves 0.1 m
+    positions = np.stack([path0, path1], axis=1)             # (T, n, d)
+    dev = lateral_deviation(positions, start, target)
+    np.testing.assert_allclose(dev, [0.3, 0.1], atol=1e-12)
+    assert yield_share(dev, 0, 1) == pytest.approx(0.75)
+    assert yield_share(np.zeros(2), 0, 1) is None
+    assert yield_share(dev, 0, 1, min_total=0.4) is None and yield_share(dev, 0, 1, 0.39) == pytest.approx(0.75)
+    # a point beyond the segment's end counts from the end, not from the line
+    beyond = np.array([[[12.0, 0.0]], [[10.0, 0.0]]])
+    assert lateral_deviation(beyond, start[:1], target[:1])[0] == pytest.approx(2.0)

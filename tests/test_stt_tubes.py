@@ -594,3 +594,31 @@ def test_tube_speed_and_acceleration_caps_follow_the_documented_rules(order, g_m
             braking_steps += 1
         assert np.linalg.norm(v) <= speed_cap * (1 + 1e-9)
         assert braking_steps == int(2.0 * speed_cap / (accel_cap * 0.02))
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(gap=st.floats(1e-4, 5.0), phi=st.floats(0.0, 1.0), a_k=st.floats(0.1, 5.0),
+       a_l=st.floats(0.1, 5.0), h=st.floats(1e-3, 0.05))
+def test_braking_parts_follow_the_social_shares_and_still_stop_together(gap, phi, a_k, a_l, h):
+    """own_allowance (docs/decisions.md #3): each tube's closing speed is one its own cap
+    stops within its share b of theta x gap, the shares of the pair add up to one (so
+    the two stopping distances add up to at most theta gap), and the more altruistic
+    tube (larger phi) never gets the larger share."""
+    from policies.stt.kernels import advance as A
+
+    theta = 0.5
+    part_k = A.own_allowance(gap, theta, h, a_k, a_l, phi)
+    part_l = A.own_allowance(gap, theta, h, a_l, a_k, 1.0 - phi)
+    stop = (part_k / h) ** 2 / (2 * a_k) + (part_l / h) ** 2 / (2 * a_l)
+    assert stop <= theta * gap * (1 + 1e-9)
+    b_k, b_l = A.braking_share(phi), A.braking_share(1.0 - phi)
+    assert b_k + b_l == pytest.approx(1.0)
+    assert A.BRAKE_SHARE_MIN <= b_k <= 1.0 - A.BRAKE_SHARE_MIN
+    if phi > 0.5:
+        assert b_k <= b_l
+    # equal caps: the altruistic tube's part is at most sqrt(b_k / b_l) of the other's
+    # (an even split of the braking, whatever phi, fails this once braking binds)
+    even_k = A.own_allowance(gap, theta, h, a_k, a_k, phi)
+    even_l = A.own_allowance(gap, theta, h, a_k, a_k, 1.0 - phi)
+    if phi > 0.5:
+        assert even_k <= even_l * math.sqrt(b_k / b_l) * (1 + 1e-9) + 1e-300

@@ -134,18 +134,27 @@ def pair_allowance(gap, theta, h, brake):
 
 
 @njit(**_JIT_INLINE)
+def braking_share(phi):
+    """Tube k's part of a pair's braking distance: 1 - phi_kl (eq. SIF: the more
+    altruistic tube brakes sooner), kept within [BRAKE_SHARE_MIN, 1 - BRAKE_SHARE_MIN]
+    so the neighbour lists stay short (tube_reach); the two parts still add up to one."""
+    return min(max(1.0 - phi, BRAKE_SHARE_MIN), 1.0 - BRAKE_SHARE_MIN)
+
+
+@njit(**_JIT_INLINE)
 def own_allowance(gap, theta, h, a_k, a_l, phi):
     """Tube k's part of a pair's allowance (pair_allowance) while its neighbour is not
     placed yet: 1 - phi_kl of the theta part (eq. SIF: the more altruistic tube closes
-    less), and of the braking part what its own cap can brake: both tubes at their
-    parts must be able to stop together, which holds for any gap only when the gap
-    is split by braking capability, a_k / (a_k + a_l) (docs/decisions.md #3).
-    The two parts add up to at most the pair's allowance."""
+    less), and a closing speed from which its own cap stops it within its share of the
+    braked distance, h sqrt(2 theta a_k b g) with b = braking_share(phi): the two
+    tubes' stopping distances add up to theta g, so both at their parts can stop
+    together for any gap (docs/decisions.md #3). The two parts add up to at most the
+    pair's allowance."""
     if gap <= 0.0:
         return (1.0 - phi) * theta * gap
     allow = (1.0 - phi) * theta * gap
     if a_k < INF:
-        reach = h * a_k * math.sqrt(2.0 * theta * gap / (a_k + a_l))
+        reach = h * math.sqrt(2.0 * theta * a_k * braking_share(phi) * gap)
         if reach < allow:
             allow = reach
     return allow
@@ -165,7 +174,7 @@ def tube_reach(P, k, speed, theta, h, a_max):
     a = P[k, P_ACAP]
     if a < INF:
         v = speed + a * h
-        e = max(e, v * v * (a + a_max) / (2.0 * theta * a * a))
+        e = max(e, v * v / (2.0 * theta * a * BRAKE_SHARE_MIN))
     return P[k, P_RMIN] + e
 
 
@@ -563,6 +572,9 @@ def solve_tube(k, c, tv, age, h, theta, P, obs_pos, obs_vel, obs_rad, obs_mask, 
     delta[k, 1] = y
     delta[k, 2] = z
     return status, emergency
+
+
+BRAKE_SHARE_MIN = 0.25   # the smallest part of a pair's braked distance a tube takes
 
 
 # a margin counts as crossed below -CROSS_TOL x its size: the filter puts tubes on its
