@@ -101,7 +101,8 @@ def success_rate_figure(rows: list[dict], plan, path: str | Path, metric: str = 
                        bottom=-ZERO_STUB, color=st["color"], edgecolor=st["edgecolor"], hatch=st["hatch"],
                        linewidth=0.6)
             ax.axhline(0.0, color="k", lw=0.8)
-            ax.set_xticks(x, plan.conditions, fontsize=8)
+            # two-line labels ("unknown / dynamics"): long names overlap in narrow panels
+            ax.set_xticks(x, [c.replace("_", "\n") for c in plan.conditions], fontsize=8)
             ax.set_ylim(-ZERO_STUB, 104)
             ax.set_yticks([0, 25, 50, 75, 100])
             ax.grid(axis="y", alpha=0.3)
@@ -110,7 +111,7 @@ def success_rate_figure(rows: list[dict], plan, path: str | Path, metric: str = 
                 ax.set_ylabel(f"{metric.replace('_rate', '').replace('_', ' ')} (%)")
     fig.suptitle(f"{getattr(plan, 'scenario', 'random_swap')}: strict TRAS success per cell "
                  "(bars start below 0, so 0 % shows; no bar: not run)", fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - 0.4 / (2.9 * nrows + 0.5)))   # room for the title
     _legend_outside(fig, _method_handles(methods, "bar"))
     fig.savefig(path, bbox_inches="tight")
     return fig
