@@ -16,8 +16,8 @@
   (:func:`right_hand`) and a per-episode random stream seeded from the task
   (:func:`task_rng`) that the deadlock resolutions share. With
   ``deadlock_resolution=False`` (``tuned`` left at its default) none of
-  them runs: the baseline is the literal method, as before issue 18, bit
-  for bit.
+  them runs: the baseline is the literal method of its card, bit for bit
+  (tests/data/baselines_literal_actions.npz).
 
 Nothing here reads env internals: only ``env.unwrapped.obs_layout``,
 ``possible_agents``, the observations and ``env.unwrapped.task_spec(a)``.
@@ -118,7 +118,7 @@ class BaselinePolicy(TaskPolicy):
     agents by the single-integrator methods; ``nominal`` – keywords of the
     :class:`NominalPolicy` that gives ``û`` (literal mode only);
     ``deadlock_resolution`` – run the method's deadlock resolution (default
-    True; False is the literal method as before issue 18, bit for bit);
+    True; False is the literal method of the card, bit for bit);
     ``tuned`` – use the task rule for the desired velocity and gains
     (default: the value of ``deadlock_resolution``); ``arrive_fraction`` κ –
     the tuned desired velocity aims to arrive at ``κ t_c`` (default 0.7).

@@ -52,8 +52,8 @@ Parameters: ``time_horizon`` τ (2 s), ``obstacle_time_horizon`` (1 s),
 This is a fresh Python implementation of the paper's algorithm (the C++
 RVO2 library hard-codes ``α = ½``).
 
-Deadlock resolution (``deadlock_resolution=True``, the default; issue 18)
--------------------------------------------------------------------------
+Deadlock resolution (``deadlock_resolution=True``, the default)
+---------------------------------------------------------------
 The RVO2 library's own remedy (``examples/Blocks.cc``,
 ``setPreferredVelocities``: "Perturb a little to avoid deadlocks due to
 perfect symmetry"; RVO2's ``Circle.cc``, the antipodal circle, has none):
@@ -61,8 +61,7 @@ at every step ``v_pref ← v_pref + perturbation · v_max · ξ``, ``ξ`` a
 random direction times a length uniform in [0, 1] (RVO2: a length
 uniform in [0, 1e-4] on unit preferred speeds), ``perturbation = 1e-4``,
 drawn from a stream seeded by the task (no global RNG).
-``deadlock_resolution=False`` is the literal method as before issue 18,
-bit for bit.
+``deadlock_resolution=False`` is the literal method, bit for bit.
 
 Tuning (``tuned``, default: the value of ``deadlock_resolution``)
 ------------------------------------------------------------------
@@ -79,7 +78,7 @@ the task. Chosen on seeds 5000–5019.
 Figures (random_swap nominal, strict success at n = 5 / 10, all runs
 collision-free in 2D): comparison seeds 1000–1024, 2D: 100 % / 100 % (literal:
 100 % / 12 %); held-out seeds 6000–6024, 2D: 100 % / 96 %; 3D, seeds 6000–6009:
-100 % / 100 % (with the feasible 3D t_c of 2026-12-15; 100 % / 90 % before). Commands and the full tables: ``docs/results/baselines.md``.
+100 % / 100 % (at the feasible 3D t_c of docs/feasibility.md). Commands and the full tables: ``docs/results/baselines.md``.
 """
 
 from __future__ import annotations

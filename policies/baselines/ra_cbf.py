@@ -40,15 +40,14 @@ Infeasible QP: the same documented fallback as SBC (one slack on all
 barrier rows, counted "relaxed"; solver failure → brake, counted "braked").
 Solver: DAQP.
 
-Deadlock resolution and tuning (issue 18): Lyu et al. give no deadlock
+Deadlock resolution and tuning: Lyu et al. give no deadlock
 rule; RA-CBF shares SBC's (:mod:`policies.baselines.sbc`, its card): the
 right-hand tie-break of the desired velocity with a small perturbation
 seeded by the task (``right_hand_gain = 2``, range ``3 D_ij``,
 ``perturbation = 0.1``), and the desired velocity that arrives by
 ``0.7 t_c``. The unequal responsibility shares break the symmetry a little
 by themselves, not enough: the literal method reaches no target in the
-antipodal swap. ``deadlock_resolution=False`` is the literal method as
-before issue 18, bit for bit.
+antipodal swap. ``deadlock_resolution=False`` is the literal method, bit for bit.
 
 Figures (random_swap nominal, strict success at n = 5 / 10, all runs
 collision-free in 2D): comparison seeds 1000–1024, 2D: 100 % / 92 % (literal:

@@ -63,8 +63,8 @@ negative at the observation is counted as "barrier_violations".
 
 Solver: DAQP (dual active set), called directly.
 
-Deadlock resolution (``deadlock_resolution=True``, the default; issue 18)
--------------------------------------------------------------------------
+Deadlock resolution (``deadlock_resolution=True``, the default)
+---------------------------------------------------------------
 Wang et al. give no rule for deadlocks, and the barrier QP does stall: in
 the antipodal swap every robot stops on the boundary of the safe set
 (Grover, Liu, Sycara, "Deadlock Analysis and Resolution for Multi-Robot
@@ -86,7 +86,7 @@ are the paper's, so the safety argument is untouched. The right-hand bias
 alone does not free the *decentralized* QP from the perfectly symmetric
 ring (each robot's half-row blocks its sideways step); the perturbation
 does. Order 2: the turned velocity is tracked, ``â = k_v (v̂ − v)``.
-``deadlock_resolution=False`` is the literal method as before issue 18
+``deadlock_resolution=False`` is the literal method
 (also untuned), bit for bit (tests/test_baselines.py, recorded actions).
 
 Tuning (``tuned``, default: the value of ``deadlock_resolution``)

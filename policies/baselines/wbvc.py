@@ -47,8 +47,8 @@ Empty cell (possible only when the agent is already inside a buffer, e.g.
 pushed there by a disturbance) or solver failure: brake, counted
 "empty_cell". Solver: DAQP.
 
-Deadlock resolution (``deadlock_resolution=True``, the default; issue 18)
--------------------------------------------------------------------------
+Deadlock resolution (``deadlock_resolution=True``, the default)
+---------------------------------------------------------------
 The right-hand rule of Zhou et al. 2017, the buffered-Voronoi-cell paper
 WBVC builds on: a robot whose cell stops it short of its goal moves along
 its cell's boundary to the right. Here: when the cell holds the agent
@@ -60,7 +60,7 @@ right-hand point of public BVC implementations, e.g.
 m-abdulhak/Buffered-Voronoi-Cell-Deadlock-Avoidance), counted
 "right_hand". The velocity rule is unchanged, so the next position is
 still inside the cell (tested). ``deadlock_resolution=False`` is the
-literal method as before issue 18, bit for bit.
+literal method, bit for bit.
 
 Tuning (``tuned``, default: the value of ``deadlock_resolution``)
 ------------------------------------------------------------------
@@ -76,7 +76,7 @@ velocity overshoots the cell and robots touch in 3D: on seeds 5000–5009,
 Figures (random_swap nominal, strict success at n = 5 / 10, all runs
 collision-free in 2D): comparison seeds 1000–1024, 2D: 100 % / 100 % (literal:
 0 % / 0 %); held-out seeds 6000–6024, 2D: 100 % / 100 %; 3D, seeds 6000–6009:
-100 % / 100 % (with the feasible 3D t_c of 2026-12-15; 100 % / 90 % before). Commands and the full tables: ``docs/results/baselines.md``.
+100 % / 100 % (at the feasible 3D t_c of docs/feasibility.md). Commands and the full tables: ``docs/results/baselines.md``.
 """
 
 from __future__ import annotations

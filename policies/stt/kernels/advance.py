@@ -386,6 +386,19 @@ def paper_flow(k, c, t_i, age, h, P, target, dim, literal, hold, obs_pos, obs_ve
 
 
 @njit(**_JIT_INLINE)
+def push_row(rows, m, ux, uy, uz, b, bound):
+    """Append the filter row n . Delta >= b at ``m`` unless no displacement of length
+    <= ``bound`` can violate it (b <= -bound); returns the new row count."""
+    if b > -bound:
+        rows[m, 0] = ux
+        rows[m, 1] = uy
+        rows[m, 2] = uz
+        rows[m, 3] = b
+        m += 1
+    return m
+
+
+@njit(**_JIT_INLINE)
 def filter_rows(k, c, age, h, theta, P, obs_pos, obs_vel, obs_rad, obs_mask, ptr, idx, delta,
                 forced, relative, lw, ld, w, literal, bound, rows, yield_to):
     """The half-spaces n . Delta >= b of tube k's velocity filter (decision 3), in the
@@ -429,12 +442,7 @@ def filter_rows(k, c, age, h, theta, P, obs_pos, obs_vel, obs_rad, obs_mask, ptr
         ux, uy, uz = unit_or_axis(dx, dy, dz, dist)
         gap = obstacle_gap(dist, obs_rad[k, j], r_min_k)
         b = h * (ux * vx + uy * vy + uz * vz) - pair_allowance(gap, theta, h, a_k)
-        if b > -bound:
-            rows[m, 0] = ux
-            rows[m, 1] = uy
-            rows[m, 2] = uz
-            rows[m, 3] = b
-            m += 1
+        m = push_row(rows, m, ux, uy, uz, b, bound)
     # two obstacles that leave (or will leave, within the sweep time) no room for the
     # tube between them are one obstacle to it: their hull, the segment between their
     # centres grown by the larger radius. A tube between two closing obstacles then
@@ -477,12 +485,7 @@ def filter_rows(k, c, age, h, theta, P, obs_pos, obs_vel, obs_rad, obs_mask, ptr
             vqy = obs_vel[k, j, 1] + f * wy
             vqz = obs_vel[k, j, 2] + f * wz
             b = h * (ux * vqx + uy * vqy + uz * vqz) - pair_allowance(gap, theta, h, a_k)
-            if b > -bound:
-                rows[m, 0] = ux
-                rows[m, 1] = uy
-                rows[m, 2] = uz
-                rows[m, 3] = b
-                m += 1
+            m = push_row(rows, m, ux, uy, uz, b, bound)
     hard = m + 1
     rows[m, 0] = 1.0                     # the speed-cut slot (order 2), off for now
     rows[m, 1] = 0.0
@@ -500,12 +503,7 @@ def filter_rows(k, c, age, h, theta, P, obs_pos, obs_vel, obs_rad, obs_mask, ptr
         else:
             phi = pair_phi(literal, P, k, l, w, lw, ld, yield_to)
             b = -own_allowance(gap, theta, h, a_k, P[l, P_ACAP], phi)
-        if b > -bound:
-            rows[m, 0] = ux
-            rows[m, 1] = uy
-            rows[m, 2] = uz
-            rows[m, 3] = b
-            m += 1
+        m = push_row(rows, m, ux, uy, uz, b, bound)
     return m, hard
 
 
