@@ -25,24 +25,29 @@ def names() -> list[str]:
     return sorted(_REGISTRY)
 
 
-def make_policy(name: str, env, **kwargs) -> Policy:
-    """Build policy ``name`` for ``env`` (extra keywords go to its constructor).
-
-    The policy keeps ``env.unwrapped`` as its ``task_source`` and reads each
-    agent's spec from it at ``reset`` (``task_source.task_spec(agent)``)."""
+def policy_class(name: str) -> type:
+    """The class registered as ``name`` (``ValueError`` when unknown or when its
+    dependencies are missing), e.g. to read its ``yield_share_rule`` without an env."""
     if name not in _REGISTRY:
         raise ValueError(f"unknown policy {name!r}; valid: {names()}")
     import importlib
 
     module, cls = _REGISTRY[name].split(":")
     try:
-        factory = getattr(importlib.import_module(module), cls)
+        return getattr(importlib.import_module(module), cls)
     except (ImportError, AttributeError) as err:
         raise ValueError(f"policy {name!r} is not available: {err}") from err
-    policy = factory(env, **kwargs)
+
+
+def make_policy(name: str, env, **kwargs) -> Policy:
+    """Build policy ``name`` for ``env`` (extra keywords go to its constructor).
+
+    The policy keeps ``env.unwrapped`` as its ``task_source`` and reads each
+    agent's spec from it at ``reset`` (``task_source.task_spec(agent)``)."""
+    policy = policy_class(name)(env, **kwargs)
     if getattr(policy, "task_source", None) is None:  # a policy that does not keep the env
         policy.task_source = task_source(env)
     return policy
 
 
-__all__ = ["Policy", "TaskPolicy", "NominalPolicy", "RandomPolicy", "make_policy", "names"]
+__all__ = ["Policy", "TaskPolicy", "NominalPolicy", "RandomPolicy", "make_policy", "names", "policy_class"]

@@ -138,6 +138,11 @@ class TaskPolicy:
     (``env.unwrapped.task_spec(agent)``); subclasses that derive per-episode
     state from them override :meth:`set_tasks`."""
 
+    # The method's own stated rule for who gives way: k's expected share of a pair's
+    # avoidance given the social indices (s_k, s_l); None: not socially aware.
+    # stt_apps.metrics.encounters measures the same share on the bodies.
+    yield_share_rule = None
+
     def __init__(self, env):
         base = task_source(env)
         self.task_source = base

@@ -191,6 +191,10 @@ def build_parser() -> argparse.ArgumentParser:
                           "beside the JSON); runs nothing")
     cmp.add_argument("--no-progress", action="store_true", help="no progress bar")
     cmp.add_argument("--no-narrow", action="store_true", help="skip the narrow passage study (Part 1)")
+    cmp.add_argument("--tightness", nargs="*", type=float, default=None, metavar="K",
+                     help="the success-vs-tightness study instead: every cell at t_c = K t_opt(A) "
+                          "for each K (default 1.25 1.5 2 3 4 6 10), the main methods, 2D and 3D, "
+                          "n=10, nominal and both; writes tightness.md/.json/.png")
     return parser
 
 

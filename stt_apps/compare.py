@@ -105,6 +105,8 @@ PAPER_TABLE2_MS = {  # paper Table 2 (MATLAB on the authors' machine), mean ms p
     ("wbvc", 2): {5: 0.09, 10: 0.37, 20: 2.09}, ("wbvc", 3): {5: 2.13, 10: 5.89, 20: 13.56},
 }
 SEED_BASE = 1000
+TIGHTNESS = (1.25, 1.5, 2.0, 3.0, 4.0, 6.0, 10.0)   # k of the tightness study, t_c = k t_opt(A)
+TIGHTNESS_METHODS = ("stt", *BASELINES, "nominal", "ppo")
 
 
 @dataclass(frozen=True)
@@ -120,6 +122,7 @@ class Job:
     scenario: str = DEFAULT_SCENARIO
     obstacles: int = 0
     settings: str = "{}"
+    tightness: float | None = None   # t_c = k t_opt(A); None: the env's default rule
 
 
 JOB_KEYS = tuple(f.name for f in fields(Job))
@@ -136,6 +139,7 @@ class Plan:
     scenario: str = DEFAULT_SCENARIO
     obstacles: tuple[int, ...] = (0,)
     settings: str = "{}"
+    tightness: tuple[float, ...] = ()   # empty: the env's default t_c; else one cell per k
 
     @classmethod
     def full(cls) -> "Plan":
@@ -149,8 +153,21 @@ class Plan:
         return cls(dims=(2,), ns=(5,), conditions=("nominal", "disturbance"),
                    seeds=(SEED_BASE, SEED_BASE + 1))
 
+    @classmethod
+    def tightness_study(cls, quick: bool = False) -> "Plan":
+        """The success-vs-tightness study of ``stt-env compare --tightness``: the main
+        methods, 2D and 3D, n = 10, nominal and unknown dynamics + disturbance, 25
+        seeds, t_c = k t_opt(A) for each k of ``TIGHTNESS``; ``quick``: 2D, n = 5,
+        two seeds, k = 1.5 and 4."""
+        if quick:
+            return cls(methods=TIGHTNESS_METHODS, dims=(2,), ns=(5,), conditions=("nominal",),
+                       seeds=(SEED_BASE, SEED_BASE + 1), tightness=(1.5, 4.0))
+        return cls(methods=TIGHTNESS_METHODS, ns=(10,), conditions=("nominal", "both"),
+                   tightness=TIGHTNESS)
+
     def jobs(self) -> list[Job]:
-        return [Job(m, d, n, c, s, self.scenario, k, self.settings)
+        return [Job(m, d, n, c, s, self.scenario, k, self.settings, t)
+                for t in (self.tightness or (None,))
                 for d in self.dims for n in self.ns for k in self.obstacles for c in self.conditions
                 for m in self.methods if supports(m, d) for s in self.seeds]
 
@@ -184,6 +201,8 @@ def env_kwargs(job: Job) -> dict:
         kw["n_agents"] = job.n
     if "n_obstacles" in kws:
         kw["n_obstacles"] = job.obstacles
+    if job.tightness is not None:
+        kw["tightness"] = job.tightness
     return kw
 
 
@@ -214,7 +233,7 @@ def _episode(job: Job, env=None):
 # Bump RECORD_FORMAT when run_job's record changes; code_version() hashes it with
 # the sources that decide an episode's numbers, so a cache from other code is never
 # taken for this code's results.
-RECORD_FORMAT = 2
+RECORD_FORMAT = 3
 VERSIONED_SOURCES = ("stt_env", "policies", "stt_apps/evaluation.py", "stt_apps/metrics.py")
 FLOAT = (int, float)
 # every metric of a record and the types it may hold (None: not defined for the episode)
@@ -224,10 +243,13 @@ METRIC_TYPES = {
     "min_clearance_agents": FLOAT, "min_clearance_obstacles": FLOAT,
     "act_ms_mean": (*FLOAT, type(None)), "act_ms_std": (*FLOAT, type(None)), "steps": (int,),
     "certificate": (bool, type(None)), "certificate_failed": (list, type(None)),
+    "t_c_rule": (str,), "tightness_posed": FLOAT, "stt_tightness_min": FLOAT,
+    "encounters": (list,),
     "code_version": (str,),
 }
 JOB_TYPES = {"method": (str,), "dim": (int,), "n": (int,), "condition": (str,), "seed": (int,),
-             "scenario": (str,), "obstacles": (int,), "settings": (str,)}
+             "scenario": (str,), "obstacles": (int,), "settings": (str,),
+             "tightness": (*FLOAT, type(None))}
 FLOAT_KEYS = tuple(k for k, types in METRIC_TYPES.items() if float in types)
 
 
@@ -246,14 +268,78 @@ def code_version() -> str:
     return digest.hexdigest()[:12]
 
 
+def t_c_rule(job: Job) -> str:
+    """Which rule set the job's prescribed times: ``"given"`` (``--set t_c``),
+    ``"tightness"`` (t_c = k t_opt(A)) or ``"default"`` (the env's policy-neutral
+    default: the scenario's own t_c, raised to ``DEFAULT_TIGHTNESS`` t_opt(A)
+    where shorter; stt_env.timing)."""
+    if "t_c" in json.loads(job.settings):
+        return "given"
+    return "default" if job.tightness is None else "tightness"
+
+
+def posed_tightness(env) -> tuple[float, float]:
+    """(t_c / t_opt(A), STT's smallest feasible t_c / t_opt(A)) of the env's task,
+    the largest over its agents: how tight the task is, and where STT's
+    feasibility boundary lies (policies.stt.feasibility, rule 2) on that scale."""
+    from policies.stt.feasibility import feasibility
+    from stt_env.timing import authority, time_optimal
+
+    task = env.unwrapped.task
+    specs = [env.unwrapped.task_spec(a) for a in env.possible_agents]
+    t_c = np.asarray(task.t_c, float)
+    dist = np.linalg.norm(task.target - task.start, axis=1)
+    a = authority(task.action_bound, *(np.array([s[key] for s in specs]) for key in ("g_min", "f_max", "w_max")))
+    t_opt = time_optimal(task.order, dist, a)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        posed = np.where(t_opt > 0, t_c / t_opt, np.inf)
+        stt = np.where(t_opt > 0, np.asarray(feasibility(specs).t_c_min, float) / t_opt, np.inf)
+    return float(np.min(posed)), float(np.max(stt))
+
+
+def stated_rule(method: str):
+    """The method's own stated yield rule (``yield_share_rule`` of its policy class;
+    None when it is not socially aware or not available here)."""
+    from policies import policy_class
+
+    try:
+        return getattr(policy_class(policy_spec(method)[0]), "yield_share_rule", None)
+    except ValueError:
+        return None
+
+
+def social_record(res, task, method: str) -> list:
+    """The encounters of an episode (:func:`stt_apps.metrics.encounters`) as rows
+    ``[s_k, s_l, lateral share, delay share, stated share]`` (None where undefined
+    or the method states no rule), four decimals."""
+    from .metrics import encounters
+
+    e = encounters(res.times, res.positions, task.start, task.target, task.body_radius, task.social,
+                   reach_time=res.summary["reach_time"], t_c=task.t_c)
+    s_k, s_l = task.social[e["pairs"][:, 0]], task.social[e["pairs"][:, 1]]
+    rule = stated_rule(method)
+    expected = rule(s_k, s_l) if rule is not None else np.full(len(s_k), np.nan)
+
+    def cell(x):
+        return None if not np.isfinite(x) else round(float(x), 4)
+
+    return [[cell(a), cell(b), cell(c), cell(d), cell(r)]
+            for a, b, c, d, r in zip(s_k, s_l, e["lateral"], e["delay"], expected)]
+
+
 def run_job(job: Job) -> dict:
     """One seeded episode of one method; a plain dict (JSON-ready): the quantities
-    of :mod:`stt_apps.metrics` and, for policies with tubes, the certificate."""
+    of :mod:`stt_apps.metrics`, for policies with tubes the certificate, and which
+    rule set t_c (``t_c_rule``, ``tightness_posed`` = min over agents of t_c /
+    t_opt(A), ``stt_tightness_min`` = the k from which STT's feasibility check
+    accepts the task)."""
     from .metrics import episode_metrics
 
     env = _make_env(job)
     res = _episode(job, env)
     task = env.unwrapped.task
+    posed, stt_min = posed_tightness(env)
+    social = social_record(res, task, job.method)
     m = episode_metrics(res, task.target, task.target_radius)
     cert = res.certificate       # policies with tubes: Theorems 1-2 checked at every step
     return {
@@ -266,6 +352,8 @@ def run_job(job: Job) -> dict:
         "steps": int(res.summary["steps"]),
         "certificate": None if cert is None else bool(cert["holds"]),
         "certificate_failed": None if cert is None else list(cert["failed"]),
+        "t_c_rule": t_c_rule(job), "tightness_posed": posed, "stt_tightness_min": stt_min,
+        "encounters": social,
         "code_version": code_version(),
     }
 
@@ -468,7 +556,31 @@ def run_plan(plan: Plan, executor: str = "serial", workers: int = 2, address: st
 
 
 # --- aggregation and report -------------------------------------------------
-CELL = ("method", "dim", "n", "obstacles", "condition")
+CELL = ("method", "dim", "n", "obstacles", "condition", "tightness")
+
+
+def _encounter_columns(records: list[dict]) -> dict:
+    """The encounter rows of ``records`` as float arrays (nan where undefined)."""
+    rows = [e for r in records for e in r.get("encounters", [])]
+    a = np.array([[np.nan if v is None else v for v in e] for e in rows], float).reshape(-1, 5)
+    return {"s_k": a[:, 0], "s_l": a[:, 1], "lateral": a[:, 2], "delay": a[:, 3], "rule": a[:, 4]}
+
+
+def social_summary(records: list[dict]) -> dict:
+    """Who gave way in a cell, over all its encounters (stt_apps.metrics.split_errors):
+    ``yield_count`` encounters with a measurable lateral share, its mean distance
+    from phi and from the method's stated rule, the inverted fraction, and the
+    delay share's distance from phi."""
+    from .metrics import split_errors
+
+    c = _encounter_columns(records)
+    phi = c["s_k"] / (c["s_k"] + c["s_l"])
+    has_rule = bool(np.isfinite(c["rule"]).any())
+    lat = split_errors(phi, c["lateral"], c["rule"] if has_rule else None)
+    delay = split_errors(phi, c["delay"])
+    return {"yield_count": lat["count"], "yield_from_phi": lat["from_phi"],
+            "yield_from_rule": lat["from_rule"], "yield_inverted": lat["inverted"],
+            "delay_from_phi": delay["from_phi"]}
 
 
 def aggregate(records: list[dict]) -> list[dict]:
@@ -477,7 +589,7 @@ def aggregate(records: list[dict]) -> list[dict]:
     for r in map(from_json_record, records):
         groups.setdefault(tuple(r[k] for k in CELL), []).append(r)
     rows = []
-    for key, rs in sorted(groups.items()):
+    for key, rs in sorted(groups.items(), key=lambda kv: tuple(-1.0 if v is None else v for v in kv[0])):
         arrival = [r["arrival_over_tc"] for r in rs if r["arrival_over_tc"] is not None]
         certs = [r["certificate"] for r in rs if r.get("certificate") is not None]
         act = [r["act_ms_mean"] for r in rs if r["act_ms_mean"] is not None]
@@ -492,6 +604,11 @@ def aggregate(records: list[dict]) -> list[dict]:
             "act_ms_mean": float(np.mean(act)) if act else None,
             "act_ms_std": float(np.std(act)) if act else None,
             "certificate_rate": float(np.mean(certs)) if certs else None,
+            "late_rate": float(np.mean([not r["all_reached_by_tc"] for r in rs])),
+            **social_summary(rs),
+            "t_c_rules": sorted({r.get("t_c_rule", "default") for r in rs}),
+            "tightness_posed": float(np.median([r.get("tightness_posed", np.nan) for r in rs])),
+            "stt_tightness_min": float(np.median([r.get("stt_tightness_min", np.nan) for r in rs])),
         })
     return rows
 
@@ -517,7 +634,7 @@ def write_report(records: list[dict], plan: Plan, out_dir: Path, wall_seconds: f
     (out_dir / "comparison.json").write_text(dumps(
         {"plan": asdict(plan), "records": records, "rows": rows, "narrow_passage": narrow,
          "wall_seconds": wall_seconds, "code_version": code_version()}, indent=1))
-    plots(rows, plan, out_dir)
+    plots(records, plan, out_dir)
     settings = json.loads(plan.settings)
     lines = [
         "# Comparison: STT against the baselines in the same env",
@@ -535,6 +652,13 @@ def write_report(records: list[dict], plan: Plan, out_dir: Path, wall_seconds: f
            else "."),
         f"* Conditions: {', '.join(plan.conditions)} (disturbance bound w_max = {DISTURBANCE}, "
         "the same for every method, independent of dt).",
+        "* Prescribed times: "
+        + ("given by `--set t_c`" if "t_c" in settings else
+           "the env's policy-neutral default, the same for every method: the scenario's own t_c, "
+           "raised to k t_opt(A) where shorter (k = 4 for order 1, 4.5 for order 2; t_opt(A) the lone "
+           "agent's time-optimal manoeuvre at the guaranteed authority A; `stt_env.timing`). "
+           "`stt-env compare --tightness` measures every method along k.")
+        + " Each record keeps its rule (`t_c_rule`) and its k (`tightness_posed`).",
         "* PPO: the shipped checkpoint of each world (docs/ppo/README.md), in "
         f"{', '.join(f'{d}D' for d in plan.dims if supports('ppo', d)) or 'no world'} here, at every n with"
         " the env's default observation layout (re-packed into its training layout).",
@@ -555,7 +679,7 @@ def write_report(records: list[dict], plan: Plan, out_dir: Path, wall_seconds: f
     lines += [f"Condition {conds[0]}, {k0} obstacles.", ""]
     header = "| method | " + " | ".join(f"{d}D n={n}" for d in plan.dims for n in plan.ns) + " |"
     lines += [header, "|---|" + "---:|" * (len(plan.dims) * len(plan.ns))]
-    by = {tuple(r[k] for k in CELL): r for r in rows}
+    by = {tuple(r[k] for k in CELL[:-1]): r for r in rows if r["tightness"] is None}
     for m in plan.methods:
         cells = []
         for d in plan.dims:
@@ -595,6 +719,30 @@ def write_report(records: list[dict], plan: Plan, out_dir: Path, wall_seconds: f
                   "(`stt_apps.evaluation.tube_certificate`): tubes in their targets from t_c on, "
                   "off obstacles, pairwise disjoint, positive radii, every whole body inside "
                   "its tube.", "", *rate_table("certificate_rate", tubed)]
+    lines += ["", "## Who gives way: the social metric", "",
+              "Per encounter (two bodies within 4 body-radius sums of each other; "
+              "`stt_apps.metrics.encounters`, the same for every method), at the closest approach: "
+              "agent k's share of the two bodies' offsets from their straight paths (lateral) and of "
+              "their lags behind a steady pace (delay), against the paper's phi_kl = s_k/(s_k+s_l) and "
+              "against the method's own stated rule (`yield_share_rule` of its policy: STT and ORCA "
+              "phi; RA-CBF sin²(π/2 phi); WBVC 1/2 + (s_k − s_l)/4; SBC 1/2; nominal and PPO state "
+              "none). Mean absolute distances over the cell's encounters; *inverted*: unequal-index "
+              "encounters where the more altruistic agent gave way less (beyond 0.02). In a crowded "
+              "swap several neighbours act at once, so a share is a noisy reading of one pair; the "
+              "head-on two-agent measurement is docs/benchmarks/social_split.md.", "",
+              "![who gives way](social_share.png)", "",
+              "| method | dim | n | obstacles | condition | encounters | lateral − phi | lateral − own rule "
+              "| inverted | delay − phi |", "|---|---:|---:|---:|---|---:|---:|---:|---:|---:|"]
+
+    def _num(x, pct=False):
+        return "–" if x is None else (_fmt_pct(x) if pct else f"{x:.2f}")
+
+    for r in rows:
+        if r["tightness"] is not None or r["method"] not in plan.methods:
+            continue
+        lines.append(f"| {r['method']} | {r['dim']} | {r['n']} | {r['obstacles']} | {r['condition']} | "
+                     f"{r['yield_count']} | {_num(r['yield_from_phi'])} | {_num(r['yield_from_rule'])} | "
+                     f"{_num(r['yield_inverted'], True)} | {_num(r['delay_from_phi'])} |")
     lines += ["", "## Arrival time / t_c (mean over arrived agents) and min clearances (m)", ""]
     lines += ["| method | dim | n | obstacles | condition | arrival / t_c | min clearance agents "
               "| min clearance obstacles |", "|---|---:|---:|---:|---|---:|---:|---:|"]
@@ -617,6 +765,58 @@ def write_report(records: list[dict], plan: Plan, out_dir: Path, wall_seconds: f
     return path
 
 
+def write_tightness_report(records: list[dict], plan: Plan, out_dir: Path, wall_seconds: float) -> Path:
+    """``tightness.md``, ``tightness.json`` and ``tightness.png`` of a tightness study."""
+    from .plotting import TIGHTNESS_METRICS, tightness_figure
+
+    rows = [r for r in aggregate(records) if r["tightness"] is not None]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "tightness.json").write_text(dumps(
+        {"plan": asdict(plan), "records": records, "rows": rows, "wall_seconds": wall_seconds,
+         "code_version": code_version()}, indent=1))
+    tightness_figure(rows, plan, out_dir / "tightness.png")
+    ks = sorted({r["tightness"] for r in rows})
+    lines = [
+        "# Success against the tightness of the prescribed time",
+        "",
+        "Regenerate with `stt-env compare --tightness --out DIR` (this file, `tightness.json` and "
+        "`tightness.png`; resumable like the comparison).",
+        "",
+        f"* Task: `{plan.scenario}`, n in {list(plan.ns)}, obstacles {list(plan.obstacles)}, "
+        f"{len(plan.seeds)} seeded runs per point, seeds {plan.seeds[0]}–{plan.seeds[-1]}; "
+        f"conditions {', '.join(plan.conditions)}.",
+        "* Each point poses t_c = k t_opt(A) (env keyword `tightness`): t_opt(A) is the lone agent's "
+        "time-optimal manoeuvre with the guaranteed authority A = g_min u_max − f_max − w_max "
+        "(L/A for order 1, 2 sqrt(L/A) for order 2; `stt_env.timing`), the same for every method. "
+        "The env's default is k = 4 (2D, order 1) and 4.5 (3D, order 2).",
+        "* STT's feasibility boundary: the median over the runs of the smallest k "
+        "`policies.stt.feasibility` accepts (its rule 2); below it STT makes no promise.",
+        "* Late = some agent not in its target at its t_c; success = strict TRAS (no contact, "
+        "every agent in its target from its t_c on).",
+        f"* Wall time of the sweep: {wall_seconds / 60:.1f} min.",
+        "",
+        "![tightness](tightness.png)",
+    ]
+    by = {(r["method"], r["dim"], r["condition"], r["tightness"]): r for r in rows}
+    for d in plan.dims:
+        for c in plan.conditions:
+            bound = [r["stt_tightness_min"] for r in rows if r["dim"] == d and r["condition"] == c]
+            stt = f"{np.median(bound):.2f}" if bound else "–"
+            lines += ["", f"## {d}D, {c} (STT feasible from k = {stt})", ""]
+            lines += ["| method | metric | " + " | ".join(f"k={k:g}" for k in ks) + " |",
+                      "|---|---|" + "---:|" * len(ks)]
+            for m in plan.methods:
+                if not any((m, d, c, k) in by for k in ks):
+                    continue
+                for metric, label in TIGHTNESS_METRICS:
+                    lines.append(f"| {m} | {label} | " + " | ".join(
+                        "–" if (m, d, c, k) not in by else _fmt_pct(by[(m, d, c, k)][metric])
+                        for k in ks) + " |")
+    path = out_dir / "tightness.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
 def replot(json_path: str | Path, out_dir: str | Path | None = None) -> list[Path]:
     """Redraw the PNG plots of a ``comparison.json`` without running anything
     (into its own directory unless ``out_dir`` is given); returns the files."""
@@ -625,17 +825,28 @@ def replot(json_path: str | Path, out_dir: str | Path | None = None) -> list[Pat
     out = json_path.parent if out_dir is None else Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     plan = plan_from_json(data["plan"])
-    return plots(aggregate(data["records"]), plan, out)
+    if plan.tightness:
+        from .plotting import tightness_figure
+
+        path = out / "tightness.png"
+        tightness_figure([r for r in aggregate(data["records"]) if r["tightness"] is not None], plan, path)
+        return [path]
+    return plots([from_json_record(r) for r in data["records"]], plan, out)
 
 
-def plots(rows: list[dict], plan: Plan, out_dir: Path) -> list[Path]:
-    """``success_rates.png`` and ``time_per_step.png`` of aggregated rows."""
-    from .plotting import success_rate_figure, time_per_step_figure
+def plots(records: list[dict], plan: Plan, out_dir: Path) -> list[Path]:
+    """``success_rates.png`` and ``time_per_step.png`` of the aggregated records, and
+    ``social_share.png``: each method's measured lateral share against phi over all
+    its encounters, with its stated rule."""
+    from .plotting import social_share_figure, success_rate_figure, time_per_step_figure
 
     out_dir = Path(out_dir)
-    paths = [out_dir / "success_rates.png", out_dir / "time_per_step.png"]
+    rows = aggregate(records)
+    paths = [out_dir / "success_rates.png", out_dir / "time_per_step.png", out_dir / "social_share.png"]
     success_rate_figure(rows, plan, paths[0])
     time_per_step_figure(rows, plan, paths[1])
+    columns = {m: _encounter_columns([r for r in records if r["method"] == m]) for m in plan.methods}
+    social_share_figure({m: c for m, c in columns.items() if len(c["s_k"])}, plan, paths[2])
     return paths
 
 
@@ -693,7 +904,16 @@ def plan_from_args(args) -> Plan:
     from stt_env import scenarios
 
     scenario = scenarios.check_name(getattr(args, "scenario", None) or DEFAULT_SCENARIO)
-    plan = Plan.quick() if args.quick else Plan.full()
+    tightness = getattr(args, "tightness", None)
+    if tightness is not None:
+        plan = Plan.tightness_study(args.quick)
+        if tightness:
+            bad = [k for k in tightness if not (np.isfinite(k) and k > 0)]
+            if bad:
+                raise ValueError(f"--tightness {bad}: every k must be a finite number > 0")
+            plan = replace(plan, tightness=tuple(sorted(set(float(k) for k in tightness))))
+    else:
+        plan = Plan.quick() if args.quick else Plan.full()
     valid_dims = scenarios.dims(scenario)
     if scenario != DEFAULT_SCENARIO:
         axes = scenario_axes(scenario, valid_dims[0])
@@ -738,6 +958,8 @@ def plan_from_args(args) -> Plan:
     if axis:
         raise ValueError(f"--set {axis}: these are axes of the comparison; use --scenario, --ns, "
                          f"--obstacles or --conditions")
+    if plan.tightness and ("t_c" in settings or "tightness" in settings):
+        raise ValueError("--tightness sets t_c = k t_opt(A) for every cell; drop --set t_c / tightness")
     plan = replace(plan, settings=json.dumps(settings, sort_keys=True))
     for d in plan.dims:  # every env keyword checked now, not when its first job starts
         _make_env(Job(plan.methods[0], d, plan.ns[0], plan.conditions[0], plan.seeds[0],
@@ -788,6 +1010,7 @@ def compare_main(args, plan: Plan | None = None) -> int:
     jobs = plan.jobs()
     print(f"{len(jobs)} episodes: {plan.scenario}, methods {list(plan.methods)}, dims {list(plan.dims)}, "
           f"n {list(plan.ns)}, obstacles {list(plan.obstacles)}, conditions {list(plan.conditions)}, "
+          + (f"tightness {list(plan.tightness)}, " if plan.tightness else "") +
           f"seeds {plan.seeds[0]}-{plan.seeds[-1]}; executor {args.executor}; code {code_version()}")
     skipped = plan.skipped()
     if skipped:
@@ -800,6 +1023,10 @@ def compare_main(args, plan: Plan | None = None) -> int:
     records = run_plan(plan, args.executor, args.workers, args.address,
                        progress=not args.no_progress, cache=out / "episodes.jsonl")
     narrow = None
+    if plan.tightness:
+        path = write_tightness_report(records, plan, out, time.perf_counter() - t0)
+        print(f"wrote {path}")
+        return 0
     if not args.quick and not getattr(args, "no_narrow", False) and plan.scenario == DEFAULT_SCENARIO:
         narrow = narrow_passage_study(out)
     wall = time.perf_counter() - t0

@@ -29,6 +29,12 @@ lateral_deviation      per agent, the largest distance of its body from the
 yield_share            of a pair (k, l), k's part of their lateral deviations,
                        dev_k / (dev_k + dev_l): who gave way, to compare with
                        the paper's phi_kl = s_k / (s_k + s_l) (eq. SIF)
+encounters             per pair whose bodies came within ``ENCOUNTER_REACH``
+                       body-radius sums of each other: at their closest
+                       approach, k's share of the two offsets from the
+                       straight paths (lateral share) and of the two lags
+                       behind a steady pace to the own arrival (delay share);
+                       the same for every policy (:func:`encounters`)
 =====================  =====================================================
 
 Means over arrived agents are ``None`` when no agent arrived.
@@ -113,3 +119,106 @@ def fmt_length(x, unit: str = "") -> str:
         x = 0.0
     text = f"{x:.3f}" if x == 0.0 or abs(x) >= 0.01 else f"{x:.2g}"
     return text + unit
+
+
+ENCOUNTER_REACH = 4.0   # a pair meets when its centres come within this many (r_k + r_l)
+ISOLATION = 2.0         # ... and no third body is within this many radius sums of either
+TIE = 0.02              # a share this close to 1/2 is a tie, not an inversion
+
+
+def _segment_offsets(points, start, target):
+    """Per agent, the distance of ``points (..., n, d)`` from its start-target
+    segment and the progress along it (m)."""
+    ab = target - start
+    length = np.linalg.norm(ab, axis=-1)
+    unit = ab / np.where(length > 0.0, length, 1.0)[:, None]
+    along = np.clip(np.einsum("...ni,ni->...n", points - start, unit), 0.0, length)
+    offset = np.linalg.norm(points - start - along[..., None] * unit, axis=-1)
+    return offset, along, length
+
+
+def encounters(times, positions, start, target, body_radius, social, reach_time=None,
+               t_c=None, reach: float = ENCOUNTER_REACH) -> dict:
+    """Who gave way in each encounter of an episode, measured on the bodies only.
+
+    A pair (k, l) meets when its centres come within ``reach (r_k + r_l)`` and, at
+    its closest approach t*, no third body j is within ``ISOLATION (r_k + r_j)`` of
+    either of them (where three touch, no share of one pair can be read off the
+    bodies); at t*:
+
+    * lateral share of k: off_k / (off_k + off_l), off the distance of a body from
+      its straight start-target segment; undefined (nan) when off_k + off_l is
+      below the smaller body radius (neither gave way measurably);
+    * delay share of k: lag_k / (lag_k + lag_l), lag the distance a body is behind
+      a steady pace that reaches its target at its own arrival (``reach_time``,
+      or ``t_c`` for agents that never arrived); nan when both lag less than the
+      smaller body radius.
+
+    ``phi`` is the paper's phi_kl = s_k / (s_k + s_l) (eq. SIF) for comparison.
+    Returns arrays ``pairs (m, 2)``, ``phi``, ``lateral``, ``delay``, ``t`` (m,)."""
+    times = np.asarray(times, float)
+    p = np.asarray(positions, float)
+    start, target = np.asarray(start, float), np.asarray(target, float)
+    rho = np.asarray(body_radius, float)
+    s = np.asarray(social, float)
+    n = p.shape[1]
+    k_idx, l_idx = np.triu_indices(n, 1)
+    empty = {"pairs": np.zeros((0, 2), int), "phi": np.zeros(0), "lateral": np.zeros(0),
+             "delay": np.zeros(0), "t": np.zeros(0)}
+    if k_idx.size == 0 or p.shape[0] == 0:
+        return empty
+    gap = np.linalg.norm(p[:, k_idx] - p[:, l_idx], axis=-1)            # (T, pairs)
+    at = np.argmin(gap, axis=0)
+    cols = np.arange(k_idx.size)
+    meet = gap[at, cols] < reach * (rho[k_idx] + rho[l_idx])
+    k_idx, l_idx, at = k_idx[meet], l_idx[meet], at[meet]
+    if k_idx.size == 0:
+        return empty
+    # a third body near either of the pair at t*: not a two-body encounter
+    here = p[at]                                                          # (m, n, d)
+    pair_pos = here[np.arange(at.size)[:, None], np.stack([k_idx, l_idx], 1)]   # (m, 2, d)
+    near = np.linalg.norm(here[:, None, :, :] - pair_pos[:, :, None, :], axis=-1)  # (m, 2, n)
+    limit = ISOLATION * (np.stack([rho[k_idx], rho[l_idx]], 1)[:, :, None] + rho[None, None, :])
+    crowd = near < limit
+    crowd[np.arange(at.size), :, k_idx] = False
+    crowd[np.arange(at.size), :, l_idx] = False
+    alone = ~crowd.any(axis=(1, 2))
+    k_idx, l_idx, at = k_idx[alone], l_idx[alone], at[alone]
+    if k_idx.size == 0:
+        return empty
+    offset, along, length = _segment_offsets(p[at], start, target)    # (m, n)
+    m = np.arange(k_idx.size)
+    floor = np.minimum(rho[k_idx], rho[l_idx])
+    ok, ol = offset[m, k_idx], offset[m, l_idx]
+    lateral = np.where(ok + ol > floor, ok / np.maximum(ok + ol, 1e-300), np.nan)
+    end = np.full(n, times[-1]) if t_c is None else np.broadcast_to(np.asarray(t_c, float), (n,))
+    if reach_time is not None:
+        arrived = np.isfinite(np.asarray(reach_time, float))
+        end = np.where(arrived, np.asarray(reach_time, float), end)
+    pace = np.clip((times[at][:, None] - times[0]) / np.maximum(end - times[0], 1e-9)[None], 0.0, 1.0)
+    lag = np.maximum(pace * length[None] - along, 0.0)
+    lk, ll = lag[m, k_idx], lag[m, l_idx]
+    delay = np.where(lk + ll > floor, lk / np.maximum(lk + ll, 1e-300), np.nan)
+    return {"pairs": np.stack([k_idx, l_idx], axis=1), "phi": s[k_idx] / (s[k_idx] + s[l_idx]),
+            "lateral": lateral, "delay": delay, "t": times[at]}
+
+
+def split_errors(phi, share, rule=None) -> dict:
+    """Summary of measured shares against phi and a stated rule (``rule``: the
+    expected share of each encounter, or None): ``count`` (defined shares),
+    ``from_phi`` / ``from_rule`` mean |share - phi| / |share - rule| (None when
+    nothing to average), ``inverted`` the fraction of unequal-index encounters
+    in which the more altruistic agent gave way less (beyond ``TIE``)."""
+    phi, share = np.asarray(phi, float), np.asarray(share, float)
+    ok = np.isfinite(share)
+    out = {"count": int(ok.sum()), "from_phi": None, "from_rule": None, "inverted": None}
+    if not ok.any():
+        return out
+    out["from_phi"] = float(np.mean(np.abs(share[ok] - phi[ok])))
+    if rule is not None:
+        out["from_rule"] = float(np.mean(np.abs(share[ok] - np.asarray(rule, float)[ok])))
+    unequal = ok & (np.abs(phi - 0.5) > 1e-9)
+    if unequal.any():
+        wrong = np.sign(share[unequal] - 0.5) * np.sign(phi[unequal] - 0.5) < 0
+        out["inverted"] = float(np.mean(wrong & (np.abs(share[unequal] - 0.5) > TIE)))
+    return out

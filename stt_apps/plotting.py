@@ -440,3 +440,107 @@ def write_video(result, path: str | Path, fps: int = 20, every: int | None = Non
     else:
         _write_gif(_episode_frames(result, steps), path, fps)
     return path
+
+
+TIGHTNESS_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+TIGHTNESS_METRICS = (("success_rate", "strict success"), ("collision_free_rate", "collision-free"),
+                     ("late_rate", "late (some agent)"))
+
+
+def tightness_figure(rows: list[dict], plan, path: str | Path):
+    """Rates against the tightness k = t_c / t_opt(A): one column per (dim,
+    condition), one row per metric of ``TIGHTNESS_METRICS``, one line per method;
+    the dotted vertical line is STT's feasibility boundary (the median k from
+    which ``policies.stt.feasibility`` accepts the cell's tasks)."""
+    cols = [(d, c) for d in plan.dims for c in plan.conditions]
+    methods = [m for m in plan.methods if any(r["method"] == m for r in rows)]
+    fig = Figure(figsize=(3.6 * len(cols), 2.6 * len(TIGHTNESS_METRICS) + 0.6), dpi=100)
+    FigureCanvasAgg(fig)
+    for j, (d, c) in enumerate(cols):
+        cell = [r for r in rows if r["dim"] == d and r["condition"] == c and r["tightness"] is not None]
+        bound = [r["stt_tightness_min"] for r in cell if np.isfinite(r["stt_tightness_min"])]
+        for i, (metric, label) in enumerate(TIGHTNESS_METRICS):
+            ax = fig.add_subplot(len(TIGHTNESS_METRICS), len(cols), i * len(cols) + j + 1)
+            for q, m in enumerate(methods):
+                pts = sorted((r["tightness"], r[metric]) for r in cell if r["method"] == m)
+                if not pts:
+                    continue
+                k, v = np.array(pts, float).T
+                st = method_style(m)
+                # methods with equal rates would hide each other: each is dodged a little
+                # along k (log axis) and has its own marker
+                dodge = 1.0 + 0.025 * (q - (len(methods) - 1) / 2)
+                ax.plot(k * dodge, 100 * v, color=st["edgecolor"], ls=st["linestyle"],
+                        marker=TIGHTNESS_MARKERS[q % len(TIGHTNESS_MARKERS)], ms=4.5, mfc=st["color"],
+                        lw=1.6 if m == "stt" else 1.0, zorder=3 if m == "stt" else 2, alpha=0.9)
+            if bound:
+                ax.axvline(float(np.median(bound)), color=method_style("stt")["edgecolor"], ls=":", lw=1.2)
+            ax.set_xscale("log")
+            ticks = sorted({r["tightness"] for r in cell})
+            ax.set_xticks(ticks, [f"{t:g}" for t in ticks], fontsize=7)
+            ax.minorticks_off()
+            ax.set_ylim(-4, 104)
+            ax.set_yticks([0, 50, 100])
+            ax.grid(alpha=0.3)
+            if i == 0:
+                ax.set_title(f"{d}D, {c.replace('_', ' ')}", fontsize=9)
+            if i == len(TIGHTNESS_METRICS) - 1:
+                ax.set_xlabel("k = t_c / t_opt(A)", fontsize=8)
+            if j == 0:
+                ax.set_ylabel(f"{label} (%)", fontsize=8)
+    n = ", ".join(str(x) for x in plan.ns)
+    fig.suptitle(f"{getattr(plan, 'scenario', 'random_swap')}, n = {n}: rates against the\nprescribed "
+                 "time's tightness (dotted: STT's feasibility boundary)", fontsize=10)
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - 0.6 / (2.6 * len(TIGHTNESS_METRICS) + 0.6)))
+    handles = [Line2D([], [], color=method_style(m)["edgecolor"], ls=method_style(m)["linestyle"],
+                      marker=TIGHTNESS_MARKERS[q % len(TIGHTNESS_MARKERS)], mfc=method_style(m)["color"],
+                      label=m) for q, m in enumerate(methods)]
+    handles.append(Line2D([], [], color=method_style("stt")["edgecolor"], ls=":", label="STT feasible from"))
+    _legend_outside(fig, handles)
+    fig.savefig(path, bbox_inches="tight")
+    return fig
+
+
+def social_share_figure(columns: dict, plan, path: str | Path, bins: int = 8):
+    """Measured lateral share against phi, one panel per method: every encounter a
+    faint dot, the binned mean a line, the paper's phi the diagonal and the
+    method's stated rule grey crosses (``columns``: per method the arrays of
+    ``compare._encounter_columns``)."""
+    methods = list(columns)
+    ncols = min(4, max(len(methods), 1))
+    nrows = -(-max(len(methods), 1) // ncols)
+    fig = Figure(figsize=(3.2 * ncols, 3.5 * nrows + 0.6), dpi=100)
+    FigureCanvasAgg(fig)
+    edges = np.linspace(0.0, 1.0, bins + 1)
+    for q, m in enumerate(methods):
+        c = columns[m]
+        ax = fig.add_subplot(nrows, ncols, q + 1)
+        phi = c["s_k"] / (c["s_k"] + c["s_l"])
+        ok = np.isfinite(c["lateral"])
+        st = method_style(m)
+        ax.plot([0, 1], [0, 1], color="k", ls=":", lw=0.8)
+        if np.isfinite(c["rule"]).any():
+            ax.plot(phi, c["rule"], "x", color="0.55", ms=3, alpha=0.5, zorder=1)
+        ax.plot(phi[ok], c["lateral"][ok], "o", color=st["color"], ms=2.5, alpha=0.45, mew=0, zorder=2)
+        which = np.clip(np.digitize(phi[ok], edges) - 1, 0, bins - 1)
+        centres, means = [], []
+        for b in range(bins):
+            sel = which == b
+            if sel.sum() >= 5:
+                centres.append(0.5 * (edges[b] + edges[b + 1]))
+                means.append(float(np.mean(c["lateral"][ok][sel])))
+        ax.plot(centres, means, marker="o", color=st["edgecolor"], ls=st["linestyle"], ms=4, lw=1.6, zorder=3)
+        ax.set_xlim(0, 1)
+        ax.set_ylim(0, 1)
+        ax.set_aspect("equal")
+        ax.grid(alpha=0.3)
+        ax.set_title(f"{m} ({int(ok.sum())} encounters)", fontsize=9)
+        ax.set_xlabel("phi_kl = s_k / (s_k + s_l)", fontsize=8)
+        if q % ncols == 0:
+            ax.set_ylabel("k's share of the lateral offsets", fontsize=8)
+    fig.suptitle(f"{getattr(plan, 'scenario', 'random_swap')}: who gives way, measured on the bodies\n"
+                 "(dots: encounters; line: binned mean; dotted: phi; grey x: the method's stated rule)",
+                 fontsize=10)
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - 0.7 / (3.5 * nrows + 0.6)), h_pad=1.5)
+    fig.savefig(path, bbox_inches="tight")
+    return fig

@@ -15,7 +15,7 @@ t_c, stay there, and never touch another body, an obstacle or a wall.
 | State | ``Box(-inf, inf, (1 + 8 n + 5 m,), float32)``: t, per agent position, velocity, target, t_c, social index, per obstacle position, velocity, radius |
 | Rewards | ``stt_env.rewards``: progress, reach, collision, late (defaults), proximity, obstacle proximity, detour, urgency, team (weight 0 by default); a safe-RL ``cost`` in the infos |
 | Episode | truncated at ``max_cycles`` (default: the scenario's horizon / dt); with ``terminate_on_collision`` an agent ends at its first contact |
-| Default scenario | ``swap_circle`` (the paper's 2D study): 8 robots, obs (44,), state (65,), 820 steps |
+| Default scenario | ``swap_circle`` (the paper's 2D study): 8 robots, obs (44,), state (65,), 750 steps |
 
 Arguments: ``parallel_env(scenario="swap_circle", **kwargs)`` with the keywords
 of :class:`stt_env.env.NavEnv` (``dt``, ``substeps``, ``max_cycles``,

@@ -26,11 +26,11 @@ import numpy as np
 
 from . import validation as check
 from .dynamics import disturbance_rate_bound
-from .feasibility import min_prescribed_time
+from .timing import authority, default_tightness, time_optimal
 from .obstacles import ObstacleSet
 from .task import Task, validate_task
 
-COMMON = ("order", "social", "t_c", "body_radius", "action_bound", "sensing_range", "horizon")
+COMMON = ("order", "social", "t_c", "tightness", "body_radius", "action_bound", "sensing_range", "horizon")
 
 
 def _n_agents(value) -> int:
@@ -421,26 +421,34 @@ _BUILDERS = {
 }
 
 
-def _raise_to_feasible(raw: dict, order: int, n: int, bounds: dict) -> None:
-    """Default t_c no shorter than min_prescribed_time for the known bounds (in place)."""
+def _prescribe(raw: dict, order: int, n: int, bounds: dict, tightness: float | None) -> None:
+    """The prescribed times of the policy-neutral rule t_c = k t_opt(A) (in place;
+    stt_env.timing).  ``tightness`` None: the scenario's own t_c stays for every
+    agent whose value is at least ``DEFAULT_TIGHTNESS`` t_opt(A), the others are
+    raised to it (a common t_c stays common).  ``tightness`` k given: t_c = k
+    t_opt(A) exactly, common (the longest t_opt of the team) where the scenario's
+    t_c is common, per agent where it is staggered.  The horizon moves by as much
+    as the latest t_c."""
     distance = np.linalg.norm(np.asarray(raw["target"], float) - np.asarray(raw["start"], float),
                               axis=1)
     bound = check.per_agent("action_bound", raw["action_bound"], n, 0.0, check.LARGE, low_open=True)
-    need = min_prescribed_time(order, distance, bound,
-                               bounds.get("g_min", 1.0), bounds.get("f_max", 0.0),
-                               bounds.get("w_max", 0.0))
-    # no authority (the drift and disturbance can beat the input): no t_c helps; keep
-    # the scenario's (a controller's feasibility check says so)
-    need = np.where(np.isfinite(need), np.ceil(need * 10.0) / 10.0, 0.0)   # 0.1 s above
+    a = authority(bound, bounds.get("g_min", 1.0), bounds.get("f_max", 0.0), bounds.get("w_max", 0.0))
+    k = default_tightness(order) if tightness is None else tightness
+    need = k * time_optimal(order, distance, a)
+    if not np.all(np.isfinite(need)):
+        if tightness is not None:
+            raise ValueError(f"tightness={tightness!r}: some agent has no authority (g_min u_max <= "
+                             "f_max + w_max), so no t_c is k times its time-optimal manoeuvre")
+        return   # no authority: no t_c helps; keep the scenario's (a feasibility check says so)
     old = check.per_agent("t_c", raw["t_c"], n, -check.LARGE, check.LARGE)
-    if np.ndim(raw["t_c"]) == 0:
-        new = np.maximum(old, need.max())                 # a common t_c stays common
+    common = np.ndim(raw["t_c"]) == 0
+    if tightness is None:
+        need = np.ceil(need * 10.0) / 10.0                       # 0.1 s above
+        new = np.maximum(old, need.max()) if common else np.maximum(old, need)
     else:
-        # staggered times stay staggered: all shift by the largest shortfall, so the
-        # differences between the agents' t_c (their priorities) are kept
-        new = old + max(float(np.max(need - old)), 0.0)
-    if np.any(new > old):
-        raw["t_c"] = float(new[0]) if np.ndim(raw["t_c"]) == 0 else new
+        new = np.full(n, need.max()) if common else need
+    if np.any(new != old):
+        raw["t_c"] = float(new[0]) if common else new
         raw["horizon"] = float(raw["horizon"]) + float(new.max() - old.max())
 
 
@@ -478,12 +486,13 @@ def make(name: str, dim: int | None = None, rng: np.random.Generator | int | Non
     obstacle motions are drawn from it; nothing global is touched).
 
     ``known_bounds`` (``g_min``, ``f_max``, ``w_max``; the env passes its own):
-    unless ``t_c`` is given, each default prescribed time is raised to the
-    shortest one a tube the agent can follow needs with these bounds and its
-    action bound (:func:`stt_env.feasibility.min_prescribed_time`; a common t_c
-    stays common, staggered ones shift together by the largest shortfall so their
-    differences stay), and the horizon by as much.  The scenario's own value stays
-    whenever it is feasible (docs/feasibility.md)."""
+    unless ``t_c`` is given, the prescribed times follow the policy-neutral rule
+    t_c = k t_opt(A) of :mod:`stt_env.timing` (A the authority these bounds and
+    the action bound leave, t_opt(A) the lone agent's time-optimal manoeuvre):
+    with ``tightness=k`` exactly k t_opt(A); without, the scenario's own value
+    for every agent where it is at least ``DEFAULT_TIGHTNESS`` t_opt(A), that
+    for the others (a common t_c stays common).  The horizon moves with the
+    latest t_c (docs/feasibility.md)."""
     builder, allowed_dims = _BUILDERS[check_name(name)]
     dim = allowed_dims[0] if dim is None else check.integer("dim", dim)
     if dim not in allowed_dims:
@@ -514,7 +523,7 @@ def specs(name: str, dim: int | None = None, rng: np.random.Generator | int | No
     """The per-agent task specs (:class:`stt_env.task.TaskSpec`) of ``make(name, ...)``,
     as the env publishes them: for policies and tests that run without an env.
     ``known_bounds`` (``g_min``, ``f_max``, ``w_max``) are both published and used
-    for the feasible default t_c, as the env does."""
+    for the default t_c, as the env does."""
     task = make(name, dim, rng, known_bounds=known_bounds, **kw)
     bounds = {key: float(v) for key, v in (known_bounds or {}).items()}
     if "w_rate_max" not in bounds:          # as the env publishes it
@@ -527,16 +536,21 @@ def _build(name: str, dim: int, raw: dict, own: dict, kw: dict,
     """The task of a builder's output ``raw``, with the common keywords of ``kw``
     (checked here: they enter here) in place of the scenario's values."""
     for key in COMMON:
-        if kw.get(key) is not None:
+        if key != "tightness" and kw.get(key) is not None:
             raw[key] = kw[key]
     n = raw["start"].shape[0]
     order = check.integer("order", raw["order"])
     if order not in (1, 2):
         raise ValueError(f"order must be 1 or 2 (strict-feedback order N), got {order}")
-    # type-checked before the feasible default adds to it; its raised value is checked below
+    # type-checked before the prescribed times add to it; its new value is checked below
     raw["horizon"] = check.positive("horizon", raw["horizon"])
+    tightness = kw.get("tightness")
+    if tightness is not None:
+        if kw.get("t_c") is not None:
+            raise ValueError("give t_c or tightness, not both (tightness sets t_c = k t_opt(A))")
+        tightness = check.positive("tightness", tightness)
     if kw.get("t_c") is None:
-        _raise_to_feasible(raw, order, n, known_bounds or {})
+        _prescribe(raw, order, n, known_bounds or {}, tightness)
     big = check.LARGE
     task = Task(
         name=name, dim=dim, start=np.asarray(raw["start"], float),

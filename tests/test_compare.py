@@ -310,7 +310,7 @@ def test_replot_redraws_from_json_without_running(tmp_path, monkeypatch):
     write_report(records, plan, tmp_path, wall_seconds=1.0)
     monkeypatch.setattr(compare, "run_job", lambda job: pytest.fail("replot ran an episode"))
     paths = compare.replot(tmp_path / "comparison.json", tmp_path / "again")
-    assert [p.name for p in paths] == ["success_rates.png", "time_per_step.png"]
+    assert [p.name for p in paths] == ["success_rates.png", "time_per_step.png", "social_share.png"]
     assert all(p.stat().st_size > 1000 for p in paths)
 
 
@@ -335,3 +335,75 @@ def test_method_colours_are_fixed_and_distinct():
     assert len({tuple(np.round(to_rgb(s["color"]), 3)) for s in styles.values()}) == len(compare.METHODS)
     assert styles["stt"] == method_style("stt")
     assert styles["sbc_literal"]["edgecolor"] == styles["sbc"]["color"] and styles["sbc_literal"]["hatch"]
+
+
+# --- the tightness study -------------------------------------------------------------
+def test_tightness_is_an_axis_and_every_record_names_its_t_c_rule(tmp_path):
+    from stt_apps.compare import write_tightness_report
+
+    plan = Plan(methods=("stt", "nominal"), dims=(2,), ns=(3,), conditions=("nominal",),
+                seeds=(1000,), tightness=(1.5, 4.0))
+    records = run_plan(plan, progress=False)
+    assert len(records) == 4
+    for r in records:
+        assert r["t_c_rule"] == "tightness"
+        assert r["tightness_posed"] == pytest.approx(r["tightness"])
+        assert r["stt_tightness_min"] == pytest.approx(4.0, abs=0.05)   # order 1: STT's rule 2
+    stt = {r["tightness"]: r for r in records if r["method"] == "stt"}
+    assert stt[4.0]["success"] and not stt[1.5]["all_reached_by_tc"]     # too tight for its tubes
+    rows = aggregate(records)
+    assert sorted(r["tightness"] for r in rows) == [1.5, 1.5, 4.0, 4.0]
+    path = write_tightness_report(records, plan, tmp_path, wall_seconds=1.0)
+    text = path.read_text()
+    assert "STT feasible from k = 4.00" in text
+    assert "| stt | strict success | 0 % | 100 % |" in text
+    assert (tmp_path / "tightness.png").stat().st_size > 0
+    data = json.loads((tmp_path / "tightness.json").read_text(), parse_constant=_refuse)
+    assert compare.plan_from_json(data["plan"]).tightness == (1.5, 4.0)
+
+
+def test_default_records_say_the_env_set_t_c():
+    plan = Plan(methods=("nominal",), dims=(2,), ns=(3,), conditions=("nominal",), seeds=(1000,))
+    (rec,) = run_plan(plan, progress=False)
+    assert rec["t_c_rule"] == "default" and rec["tightness"] is None
+    assert rec["tightness_posed"] >= 4.0 - 1e-9             # the env's default k for order 1
+    given = Plan(**{**plan.__dict__, "settings": json.dumps({"t_c": 9.0})})
+    assert run_plan(given, progress=False)[0]["t_c_rule"] == "given"
+
+
+def test_tightness_plan_from_the_command_line():
+    import argparse
+
+    from stt_apps.compare import TIGHTNESS, TIGHTNESS_METHODS, plan_from_args
+
+    base = dict(quick=False, methods=None, dims=None, ns=None, conditions=None, seeds=None,
+                seed_base=None, tightness=[])
+    plan = plan_from_args(argparse.Namespace(**base))
+    assert plan.tightness == TIGHTNESS and plan.methods == TIGHTNESS_METHODS
+    assert plan.ns == (10,) and plan.dims == (2, 3) and plan.conditions == ("nominal", "both")
+    assert len(plan.seeds) == 25
+    plan = plan_from_args(argparse.Namespace(**{**base, "tightness": [3, 1.5, 3], "ns": [5]}))
+    assert plan.tightness == (1.5, 3.0) and plan.ns == (5,)
+    with pytest.raises(ValueError, match="--tightness"):
+        plan_from_args(argparse.Namespace(**{**base, "tightness": [0.0]}))
+    with pytest.raises(ValueError, match="--tightness"):
+        plan_from_args(argparse.Namespace(**{**base, "settings": {"t_c": 9.0}}))
+
+
+def test_every_record_carries_its_encounters_and_the_report_reads_them(tmp_path):
+    plan = Plan(methods=("stt", "sbc"), dims=(2,), ns=(5,), conditions=("nominal",), seeds=(1000,))
+    records = run_plan(plan, progress=False)
+    for r in records:
+        assert r["encounters"], r["method"]                 # a 5-agent swap has encounters
+        for s_k, s_l, lateral, delay, rule in r["encounters"]:
+            assert 0.0 < s_k < 1.0 and 0.0 < s_l < 1.0
+            assert lateral is None or 0.0 <= lateral <= 1.0
+        expected = {"stt": lambda a, b: a / (a + b), "sbc": lambda a, b: 0.5}[r["method"]]
+        assert all(e[4] == pytest.approx(expected(e[0], e[1]), abs=1e-4) for e in r["encounters"])
+    rows = {r["method"]: r for r in aggregate(records)}
+    assert rows["stt"]["yield_count"] > 0 and rows["stt"]["yield_from_phi"] is not None
+    assert rows["stt"]["yield_from_rule"] == pytest.approx(rows["stt"]["yield_from_phi"], abs=1e-3)  # rule kept to 4 decimals
+    text = write_report(records, plan, tmp_path, wall_seconds=1.0).read_text()
+    assert "## Who gives way: the social metric" in text
+    assert f"| stt | 2 | 5 | 0 | nominal | {rows['stt']['yield_count']} |" in text
+    assert (tmp_path / "social_share.png").stat().st_size > 0

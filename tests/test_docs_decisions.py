@@ -79,7 +79,7 @@ def resolve(name: str, previous: str | None):
 def test_the_code_column_is_parsed():
     names = code_names()
     assert len({row for row, _, _ in names}) >= 15          # the STT rows and the baselines'
-    assert ("13", "stt_env.feasibility.detour", "stt_env.feasibility.min_prescribed_time") in names
+    assert ("13", "policies.stt.budget.detour", "policies.stt.budget.min_prescribed_time") in names
 
 
 @pytest.mark.parametrize("row,name,previous", code_names(), ids=lambda x: str(x))

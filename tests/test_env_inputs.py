@@ -166,10 +166,10 @@ def test_spaces_defaults_and_metadata():
     """The spaces PettingZoo wrappers and learners read, and the documented
     defaults: K = min(6, n - 1) neighbour slots (at least 1), M = min(m, 8)
     obstacle slots, max_cycles = horizon / dt, nominal bounds for the policy."""
-    env = nav2d_v0.parallel_env(scenario="swap_circle")  # 8 agents, horizon 5 + 7 + 3 s
+    env = nav2d_v0.parallel_env(scenario="swap_circle")  # 8 agents, horizon: latest paper t_c 12 + 3 s
     assert env.agents == [] and env.unwrapped.overlays == {} and env.unwrapped.step_arrays == {}
     base = env.unwrapped
-    assert base.metadata["name"] == "nav2d_v0" and base.max_cycles == 820
+    assert base.metadata["name"] == "nav2d_v0" and base.max_cycles == round(15.0 / base.dt)
     assert base.obs_layout.n_neighbors == 6 and base.obs_layout.n_obstacles == 0
     space = env.observation_space("agent_0")
     assert space.shape == (base.obs_layout.size,) and space.dtype == np.float32

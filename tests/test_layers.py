@@ -108,3 +108,54 @@ def test_the_checker_sees_a_lazy_upward_import(tmp_path):
     src = tmp_path / "mod.py"
     src.write_text("def f():\n    from policies import make_policy\n    return make_policy\n")
     assert _imports("stt_env.mod", src, {"policies", "stt_env"}) == {"policies"}
+
+
+def _tuning_names() -> set[str]:
+    """What the STT tube design defines at module level: its tuning constants and
+    the functions built on them (policies/stt/budget.py)."""
+    tree = ast.parse((ROOT / "policies" / "stt" / "budget.py").read_text())
+    names = set()
+    for node in tree.body:
+        if isinstance(node, ast.Assign):
+            names |= {t.id for t in node.targets if isinstance(t, ast.Name)}
+        elif isinstance(node, ast.FunctionDef):
+            names.add(node.name)
+    return names
+
+
+def _mentions(path: Path, names: set[str]) -> set[str]:
+    """The names of ``names`` that ``path`` imports, reads as attributes, defines or
+    reads as a constant (upper case), or calls (a local variable that happens to
+    share a function's name, like a reward term ``detour``, is not one)."""
+    found = set()
+    tree = ast.parse(path.read_text(), str(path))
+    called = {n.func.id for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Name) and node.id in names and (node.id.isupper() or node.id in called):
+            found.add(node.id)
+        elif isinstance(node, ast.FunctionDef) and node.name in names:
+            found.add(node.name)
+        elif isinstance(node, ast.Attribute) and node.attr in names:
+            found.add(node.attr)
+        elif isinstance(node, ast.alias) and node.name in names:
+            found.add(node.name)
+    return found
+
+
+def test_the_env_reads_no_controller_tuning():
+    """The env poses the task from physical facts alone: no module of stt_env uses
+    a name of the STT tube design's budget, nor a copy of one (the same name
+    defined again)."""
+    tuning = _tuning_names() - {"authority"}
+    assert {"TUBE_SHARE", "DETOUR", "min_prescribed_time", "tube_limits"} <= tuning
+    bad = {str(p.relative_to(ROOT)): sorted(_mentions(p, tuning))
+           for p in (ROOT / "stt_env").rglob("*.py") if _mentions(p, tuning)}
+    assert not bad, bad
+
+
+def test_the_tuning_checker_sees_a_copied_constant(tmp_path):
+    src = tmp_path / "mod.py"
+    src.write_text("TUBE_SHARE = 0.5\n\ndef f(x):\n    detour = 2 * x\n    return detour * TUBE_SHARE\n")
+    assert _mentions(src, _tuning_names()) == {"TUBE_SHARE"}
+    src.write_text("def min_prescribed_time(L):\n    return L\n")
+    assert _mentions(src, _tuning_names()) == {"min_prescribed_time"}

@@ -69,3 +69,79 @@ def test_lateral_deviation_is_the_farthest_point_from_the_straight_path():
     # a point beyond the segment's end counts from the end, not from the line
     beyond = np.array([[[12.0, 0.0]], [[10.0, 0.0]]])
     assert lateral_deviation(beyond, start[:1], target[:1])[0] == pytest.approx(2.0)
+
+
+# --- who gives way: encounters -------------------------------------------------------
+from stt_apps.metrics import encounters, split_errors  # noqa: E402
+
+
+def _head_on(off0, off1, third=None, lag0=0.0):
+    """Two bodies swap along x (0 -> 4 and 4 -> 0) over 4 s; at t = 2 s they pass
+    with lateral offsets off0 (+y) and off1 (-y); agent 0 is ``lag0`` m behind."""
+    t = np.linspace(0.0, 4.0, 81)
+    bump = np.exp(-((t - 2.0) / 0.4) ** 2)
+    x0 = np.clip(t - lag0 * bump, 0.0, 4.0)
+    p0 = np.stack([x0, off0 * bump], 1)
+    p1 = np.stack([4.0 - t, -off1 * bump], 1)
+    pos = [p0, p1] + ([np.broadcast_to(third, p0.shape)] if third is not None else [])
+    start = np.array([[0.0, 0.0], [4.0, 0.0]] + ([third] if third is not None else []))
+    target = np.array([[4.0, 0.0], [0.0, 0.0]] + ([third] if third is not None else []))
+    return t, np.stack(pos, 1), start, target
+
+
+def test_an_encounter_is_read_at_the_closest_approach():
+    t, pos, start, target = _head_on(0.3, 0.1)
+    e = encounters(t, pos, start, target, [0.15, 0.15], [0.6, 0.2])
+    assert e["pairs"].tolist() == [[0, 1]]
+    assert e["t"][0] == pytest.approx(2.0)
+    assert e["lateral"][0] == pytest.approx(0.75)          # 0.3 of 0.4
+    assert e["phi"][0] == pytest.approx(0.75)
+    assert np.isnan(e["delay"][0])                         # neither lagged measurably
+
+
+def test_the_delay_share_sees_who_slowed_down():
+    t, pos, start, target = _head_on(0.2, 0.2, lag0=0.6)
+    e = encounters(t, pos, start, target, [0.15, 0.15], [0.5, 0.5], reach_time=[4.0, 4.0])
+    assert e["lateral"][0] == pytest.approx(0.5)
+    assert e["delay"][0] == pytest.approx(1.0, abs=0.02)    # only agent 0 fell behind its pace
+
+
+def test_no_encounter_when_far_apart_or_when_a_third_body_is_in_it():
+    t, pos, start, target = _head_on(2.0, 2.0)              # pass 4 m apart: > 4 x 0.3 m
+    assert encounters(t, pos, start, target, [0.15, 0.15], [0.5, 0.5])["pairs"].size == 0
+    t, pos, start, target = _head_on(0.3, 0.1, third=[2.0, 0.5])   # a parked body beside them
+    e = encounters(t, pos, start, target, [0.15] * 3, [0.5, 0.5, 0.5])
+    assert [0, 1] not in e["pairs"].tolist()
+
+
+def test_split_errors_and_inversions():
+    phi = np.array([0.1, 0.8, 0.5, 0.3])
+    share = np.array([0.2, 0.3, 0.5, np.nan])               # the second is inverted
+    out = split_errors(phi, share, rule=np.array([0.1, 0.8, 0.5, 0.3]))
+    assert out["count"] == 3
+    assert out["from_phi"] == pytest.approx((0.1 + 0.5 + 0.0) / 3)
+    assert out["from_rule"] == out["from_phi"]
+    assert out["inverted"] == pytest.approx(1 / 2)          # of the two unequal, defined ones
+    assert split_errors(phi, np.full(4, np.nan))["from_phi"] is None
+
+
+@pytest.mark.parametrize("name", ["stt", "orca", "ra_cbf", "wbvc", "sbc"])
+def test_every_socially_aware_method_states_a_rule_that_is_fair_and_monotone(name):
+    from policies import policy_class
+
+    rule = policy_class(name).yield_share_rule
+    s = np.linspace(0.1, 0.9, 9)
+    assert np.allclose(rule(s, s), 0.5)                                 # equal indices: halves
+    assert np.allclose(rule(s, s[::-1]) + rule(s[::-1], s), 1.0)        # the pair's shares add up
+    assert np.all(np.diff(rule(s, np.full(9, 0.5))) >= 0.0)             # more altruistic, more yield
+
+
+def test_the_stated_rules_are_the_cards():
+    from policies import policy_class
+    from policies.baselines.ra_cbf import responsibility_shares
+
+    assert policy_class("stt").yield_share_rule(0.1, 0.9) == pytest.approx(0.1)
+    assert policy_class("orca").yield_share_rule(0.3, 0.7) == pytest.approx(0.3)
+    assert policy_class("ra_cbf").yield_share_rule(0.3, 0.7) == pytest.approx(1 - responsibility_shares(0.3, 0.7))
+    assert policy_class("wbvc").yield_share_rule(0.1, 0.9) == pytest.approx(0.3)
+    assert policy_class("nominal").yield_share_rule is None

@@ -261,7 +261,7 @@ def test_a_disturbed_uav_body_stays_inside_its_shrinking_tube():
 @pytest.mark.slow
 def test_every_tube_is_inside_its_target_from_t_c_on_in_3d():
     """Theorem 1 (i) on the tubes: 3D n = 10, nominal, seed 7002.  With an order-2
-    detour allowance of 1 (stt_env.feasibility.DETOUR) one tube passed 0.16 m from
+    detour allowance of 1 (policies.stt.budget.DETOUR) one tube passed 0.16 m from
     its target at t_c: it came out of an avoidance manoeuvre at 1.9 m/s 1 s before
     t_c and could not brake onto eta within its acceleration cap.  The allowance
     of 1.5 gives it the time to (docs/feasibility.md)."""
@@ -339,18 +339,25 @@ def test_moving_obstacles_slower_than_half_the_authority_are_accepted(make, scen
 
 @pytest.mark.parametrize("make, scenario", [(nav2d_v0, "swap_circle"), (nav3d_v0, "swap_cube")])
 @pytest.mark.parametrize("kw", [{}, {"dynamics": "randomized"}, {"dynamics": "randomized", "disturbance": 0.3}])
-def test_staggered_default_t_c_stay_staggered_when_raised(make, scenario, kw):
-    """A scenario whose prescribed times differ per agent keeps their differences when
-    its defaults are raised to feasible ones (all shift by the largest shortfall);
-    every agent's own t_c is then feasible and the horizon covers the latest."""
+def test_staggered_default_t_c_keep_the_paper_values_that_meet_the_rule(make, scenario, kw):
+    """A scenario whose prescribed times differ per agent keeps each paper value that
+    meets the env's rule t_c >= k t_opt(A) and raises only the others, to the rule's
+    value; STT accepts the result and the horizon covers the latest."""
     import stt_env.scenarios as S
+    from stt_env.timing import authority, default_tightness, time_optimal
 
     env = make.parallel_env(scenario=scenario, **kw)
     env.reset(seed=0)
     task = env.unwrapped.task
-    paper = S.make(scenario, task.dim, 0).t_c                  # without known bounds: as built
-    shift = task.t_c - paper
-    assert np.all(shift >= 0.0) and np.ptp(shift) < 1e-9       # one shift for all
-    assert np.ptp(task.t_c) == pytest.approx(np.ptp(paper)) and np.ptp(paper) > 0
+    spec = env.unwrapped.task_spec(env.possible_agents[0])
+    paper = np.broadcast_to(S._BUILDERS[scenario][0](np.random.default_rng(0))["t_c"], task.t_c.shape)
+    a = authority(task.action_bound, spec["g_min"], spec["f_max"], spec["w_max"])
+    rule = default_tightness(task.order) * time_optimal(task.order,
+                                                        np.linalg.norm(task.target - task.start, axis=1), a)
+    kept = paper >= rule
+    assert np.array_equal(task.t_c[kept], paper[kept])
+    assert np.allclose(task.t_c[~kept], np.ceil(rule[~kept] * 10.0) / 10.0)
+    if not kw and scenario == "swap_circle":      # the paper's nominal 2D study: only agents 0, 1 move
+        assert np.flatnonzero(~kept).tolist() == [0, 1]
     assert feasibility([env.unwrapped.task_spec(a) for a in env.possible_agents]).feasible
     assert env.unwrapped.max_cycles * env.unwrapped.dt >= task.t_c.max()

@@ -297,6 +297,12 @@ class ORCAPolicy(BaselinePolicy):
     """ORCA with social reciprocity ``α_ij = s_i/(s_i+s_j)`` (see the card)."""
 
     name = "orca"
+
+    @staticmethod
+    def yield_share_rule(s_k, s_l):
+        """k's share of the pair's velocity change: alpha_kl = s_k / (s_k + s_l)."""
+        s_k, s_l = np.asarray(s_k, float), np.asarray(s_l, float)
+        return s_k / (s_k + s_l)
     COUNTERS = ("steps", "lp_solves", "lp_fallback")
 
     def __init__(self, env, time_horizon: float | None = None, obstacle_time_horizon: float = 1.0,

@@ -73,7 +73,8 @@ class RACBFPolicy(CBFPolicyBase):
 
     name = "ra_cbf"
 
-    def pair_shares(self, s_i, s_j):
+    @staticmethod
+    def pair_shares(s_i, s_j):
         # views["social"] is (B, 1), views["nbr_social"] is (B, K); empty slots have s_j = 0
         s_j = np.where(s_j > 0, s_j, 1.0)
         return responsibility_shares(s_i, s_j)

@@ -254,9 +254,17 @@ class CBFPolicyBase(BaselinePolicy):
                          + self.perturbation * self.agent_directions(arrays))
         return turned * speed[:, None]
 
-    def pair_shares(self, s_i: np.ndarray, s_j: np.ndarray) -> np.ndarray:
-        """Agent i's share of the pairwise right-hand side."""
-        return np.full(np.broadcast(s_i, s_j).shape, 0.5)
+    @staticmethod
+    def pair_shares(s_i: np.ndarray, s_j: np.ndarray) -> np.ndarray:
+        """Agent i's share of the pairwise right-hand side (its allowance): 1/2, no
+        social index."""
+        return np.full(np.broadcast(np.asarray(s_i), np.asarray(s_j)).shape, 0.5)
+
+    @classmethod
+    def yield_share_rule(cls, s_k, s_l):
+        """k's share of the pair's avoidance: what it gives up of the pairwise
+        budget, 1 - its allowance (``pair_shares``)."""
+        return 1.0 - cls.pair_shares(np.asarray(s_k, float), np.asarray(s_l, float))
 
     # rows of every agent against its sensed neighbours and obstacles
     def agent_rows(self, views, arrays):

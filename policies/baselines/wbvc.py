@@ -137,6 +137,13 @@ class WBVCPolicy(BaselinePolicy):
     """Weighted buffered Voronoi cells (see the card)."""
 
     name = "wbvc"
+
+    @staticmethod
+    def yield_share_rule(s_k, s_l):
+        """k's share of the free gap it leaves to the other: the weighted bisector gives k
+        (1 + (gamma_k - gamma_l)/2) / 2 of it, gamma = 1 - s, so k yields
+        1/2 + (s_k - s_l)/4."""
+        return 0.5 + 0.25 * (np.asarray(s_k, float) - np.asarray(s_l, float))
     COUNTERS = ("steps", "qp_solves", "empty_cell", "right_hand")
 
     def __init__(self, env, gain: float = 5.0, margin: float = 0.1, v_max: float | None = None,

@@ -14,14 +14,14 @@ _guard(sorted((_Path(__file__).parent / "kernels").glob("*.py")))
 
 from .config import PRESETS, STTConfig  # noqa: E402
 from .control import ControlResult, stt_control  # noqa: E402
-from .feasibility import Feasibility, feasibility  # noqa: E402
+from .feasibility import Feasibility, feasibility, feasible_t_c  # noqa: E402
 from .policy import STTDiagnostics, STTPolicy, check_assumptions  # noqa: E402
 from .tubes import (Obstacles, StepReport, TubeParams, TubeSystem,  # noqa: E402
                     pairwise_shares, step_tubes)
 
 __all__ = [
     "STTConfig", "PRESETS",
-    "ControlResult", "stt_control", "Feasibility", "feasibility",
+    "ControlResult", "stt_control", "Feasibility", "feasibility", "feasible_t_c",
     "STTPolicy", "STTDiagnostics", "check_assumptions",
     "Obstacles", "StepReport", "TubeParams", "TubeSystem", "pairwise_shares", "step_tubes",
 ]

@@ -16,7 +16,9 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from stt_env.feasibility import TUBE_SHARE, authority, tube_limits
+from stt_env.timing import authority
+
+from .budget import TUBE_SHARE, tube_limits
 
 __all__ = ["STTConfig", "PRESETS"]
 
@@ -47,7 +49,7 @@ class STTConfig:
     tube_speed    cap on the tube centre's speed |dc/dt| (m/s; TubeParams.max_speed, also
                   the cap on the avoidance terms). The paper assumes unbounded inputs;
                   with an action box a tube faster than its robot cannot be tracked.
-                  None -> stt_env.feasibility.tube_limits from the task's known bounds
+                  None -> policies.stt.budget.tube_limits from the task's known bounds
                   (docs/decisions.md #9); inf disables it (paper-literal eq. cen_dynamic).
     tube_accel    cap on |d^2c/dt^2| (m/s^2; TubeParams.max_accel), None -> tube_limits
                   (order 2: a share of the guaranteed acceleration; order 1: inf).
@@ -144,7 +146,7 @@ class STTConfig:
     def tube_limits(self, tasks: Sequence[Mapping[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
         """Per-agent (speed cap, acceleration cap) of the tube centres: ``tube_speed`` /
         ``tube_accel`` when given, else what the agent can follow with its known
-        bounds (stt_env.feasibility.tube_limits; docs/decisions.md #9)."""
+        bounds (policies.stt.budget.tube_limits; docs/decisions.md #9)."""
         n = len(tasks)
         b = known_bounds(tasks)
         # order 2's speed cap scales with the longest travel of the team: a tube with a
@@ -311,7 +313,7 @@ def known_bounds(tasks: Sequence[Mapping[str, Any]]) -> dict:
 
 def guaranteed(bounds: dict) -> np.ndarray:
     """The authority g_min u_max - f_max - w_max of ``known_bounds`` output, floored
-    at 0 (stt_env.feasibility.authority: an infeasible task has none)."""
+    at 0 (stt_env.timing.authority: an infeasible task has none)."""
     return np.maximum(authority(bounds["u_max"], bounds["g_min"], bounds["f_max"],
                                 bounds["w_max"]), 0.0)
 

@@ -13,7 +13,7 @@ reason, named by its rule):
 1. authority A = g_min u_max - f_max - w_max > 0 (the input can always beat the
    drift and the disturbance, in any direction);
 2. t_c >= t_min: the shortest prescribed time a tube the agent can follow needs
-   (stt_env.feasibility.min_prescribed_time: order 1 (1 + detour) L / (A/2),
+   (policies.stt.budget.min_prescribed_time: order 1 (1 + detour) L / (A/2),
    order 2 (1 + detour) sqrt(6 L / (A/2)));
 3. obstacles no faster than the tube: obstacle speed <= the tube speed cap
    (order 1, A/2) or <= sqrt((A/2) r_max) (order 2: the speed from which the
@@ -47,11 +47,12 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from stt_env.feasibility import TUBE_SHARE, authority, detour, min_prescribed_time, tube_limits
+from stt_env.timing import authority
 
+from .budget import TUBE_SHARE, detour, min_prescribed_time, tube_limits
 from .config import PASSAGE_FILL, auto_r_max_and_margin, known_bounds, smallest_r_min
 
-__all__ = ["Feasibility", "feasibility", "COVERAGE_MAX", "LAG_SHARE", "ORDER2_CROWD", "disturbance_lag", "path_crowding"]
+__all__ = ["Feasibility", "feasibility", "feasible_t_c", "COVERAGE_MAX", "LAG_SHARE", "ORDER2_CROWD", "disturbance_lag", "path_crowding"]
 
 COVERAGE_MAX = 0.05   # obstacle area (volume) share of the workspace accepted (rule 5)
 LAG_SHARE = 0.5       # order 2: the disturbance lag may use this much of the body radius (rule 6)
@@ -154,6 +155,27 @@ def feasibility(task: Mapping[str, Any] | Sequence[Mapping[str, Any]],
         | ((b["order"] == 2) & (crowd > crowd_max))
     t_c_min = np.where(hopeless, np.inf, t_min)
     return Feasibility(not reasons, float(t_c_min[0]) if single else t_c_min, tuple(reasons))
+
+
+def feasible_t_c(tasks: Sequence[Mapping[str, Any]]) -> np.ndarray:
+    """STT's own prescribed times for a team: each agent's t_c raised to the
+    ``t_c_min`` of :func:`feasibility` (rule 2, the tube's time budget) where it is
+    below, one common value where the team's t_c is common, rounded up to 0.1 s.
+    For an env that poses STT's minimum instead of the policy-neutral default::
+
+        specs = scenarios.specs("random_swap", 2, seed, known_bounds=bounds)
+        env = nav2d_v0.parallel_env(scenario="random_swap", t_c=feasible_t_c(specs), ...)
+
+    ``ValueError`` when some condition other than time fails (no t_c helps)."""
+    result = feasibility(list(tasks))
+    t_min = np.asarray(result.t_c_min, float)
+    if not np.all(np.isfinite(t_min)):
+        raise ValueError("no t_c makes this task feasible for STT: " + "; ".join(result.reasons))
+    t_c = np.array([float(tk["t_c"]) for tk in tasks])
+    need = np.ceil(t_min * 10.0 - 1e-9) / 10.0
+    if np.ptp(t_c) == 0.0:
+        return np.full(len(t_c), max(float(t_c[0]), float(need.max())))
+    return np.maximum(t_c, need)
 
 
 def path_crowding(tasks: Sequence[Mapping[str, Any]]) -> np.ndarray:

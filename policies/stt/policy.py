@@ -147,6 +147,12 @@ class STTPolicy:
 
     name = "stt"
 
+    @staticmethod
+    def yield_share_rule(s_k, s_l):
+        """k's share of a pair's avoidance: the paper's phi_kl = s_k / (s_k + s_l) (eq. SIF)."""
+        s_k, s_l = np.asarray(s_k, float), np.asarray(s_l, float)
+        return s_k / (s_k + s_l)
+
     def __init__(self, env_or_spaces=None, config: STTConfig | None = None, *,
                  obs_layout=None, agents: Sequence[str] | None = None,
                  on_infeasible: str = "warn", tasks: Mapping[str, Mapping] | None = None):

@@ -1,44 +1,30 @@
-"""What bounded actuators allow: the guaranteed authority of an agent and the
-shortest prescribed time a tube it can follow needs (docs/feasibility.md).
+"""The STT tube design's budget: how much of an agent's guaranteed authority a
+tube may use, and how much time its detours need (docs/feasibility.md,
+docs/decisions.md #9 and #13).
 
-Pure functions of the *known* bounds a task publishes (``task_spec``): the
-action bound ``u_max`` (the controller keeps ||u|| <= u_max, the ball inside
-the action box), ``g_min`` (Assumption 2), ``f_max`` (sup ||f||) and ``w_max``
-(sup ||w_z(t)||).  Along any direction d, an input u = |u| d gives
-
-    d.(f + g u + w) >= g_min |u| - f_max - w_max          (Rayleigh-Ritz, Assumption 2)
-
-so ``authority = g_min u_max - f_max - w_max`` is the speed (order 1) or
-acceleration (order 2) an agent can always produce toward its tube, whatever
-the unknown f, g, w are.  A tube may use ``TUBE_SHARE`` = 1/2 of it; the rest
-is the controller's margin to correct errors and to follow the tube's shrinking
-radius (eq. rad_agent; the braking-aware gap limiter keeps tubes from closing
-on each other at full speed).  ``DETOUR`` is the time allowance for the
-manoeuvres around other tubes, relative to the free run, per input order:
-order 1 (velocity input) 1, which doubles the free-run time; with less, tubes
-that meet in the middle of an antipodal swap arrived late.  Order 2
+A tube may use ``TUBE_SHARE`` = 1/2 of the authority A (``stt_env.timing.
+authority``); the rest is the controller's margin to correct errors and to
+follow the tube's shrinking radius (eq. rad_agent).  ``DETOUR`` is the time
+allowance for the manoeuvres around other tubes, relative to the free run, per
+input order: order 1 (velocity input) 1, which doubles the free-run time; with
+less, tubes that meet in the middle of an antipodal swap arrived late.  Order 2
 (acceleration input) 1.5: a tube held back by avoidance must rebuild its speed
-and then brake onto its target within the acceleration cap, and with 1 the
-late tubes of crowded 3D swaps overshot their targets at t_c (Theorem 1 (i);
+and then brake onto its target within the acceleration cap, and with 1 the late
+tubes of crowded 3D swaps overshot their targets at t_c (Theorem 1 (i);
 measured in docs/feasibility.md).
 
-Scenarios use these to give defaults that a bounded controller can meet; the
-STT policy's ``feasibility`` check adds its own conditions on top.
+These are the controller's tuning, not facts of the task: the env never reads
+them (tests/test_layers.py checks it).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from stt_env.timing import authority
+
 TUBE_SHARE = 0.5        # fraction of the authority a tube may use (see above)
 DETOUR = {1: 1.0, 2: 1.5}   # time allowance for avoidance manoeuvres per order, relative to the free run
-
-
-def authority(u_max, g_min=1.0, f_max=0.0, w_max=0.0):
-    """g_min u_max - f_max - w_max: the speed (order 1) or acceleration (order 2)
-    an agent can always produce in any direction (<= 0: none)."""
-    return np.asarray(g_min, float) * np.asarray(u_max, float) - np.asarray(f_max, float) \
-        - np.asarray(w_max, float)
 
 
 def tube_limits(order, distance, t_c, u_max, g_min=1.0, f_max=0.0, w_max=0.0,
