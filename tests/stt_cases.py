@@ -33,7 +33,7 @@ def random_case(rng, n, dim, slots, literal=False, hold=True, crowd=1.5):
 def documented_caps(rng, n):
     """Tube speed / acceleration caps of docs/decisions.md #9 for random known bounds,
     derived here from the rule (not from the policy's config): A = g_min u_max - f_max
-    - w_max; order 1: speed A/2; order 2: acceleration A/2 and speed 4 L / t_c (here
+    - w_max; order 1: speed 0.8 A; order 2: acceleration 0.75 A and speed 4 L / t_c (here
     L / t_c drawn directly).  Half the cases have no caps (the paper's tubes)."""
     if rng.random() < 0.5:
         return {}
@@ -41,9 +41,9 @@ def documented_caps(rng, n):
     f_max, w_max = rng.uniform(0.0, 0.2, n) * u_max, rng.uniform(0.0, 0.1, n) * u_max
     A = g_min * u_max - f_max - w_max
     if rng.random() < 0.5:                                  # order 1
-        return {"max_speed": 0.5 * A, "max_avoid_speed": 0.5 * A}
+        return {"max_speed": 0.8 * A, "max_avoid_speed": 0.8 * A}
     speed = 4.0 * rng.uniform(0.3, 1.5, n)                  # 4 L / t_c
-    return {"max_speed": speed, "max_avoid_speed": speed, "max_accel": 0.5 * A}
+    return {"max_speed": speed, "max_avoid_speed": speed, "max_accel": 0.75 * A}
 
 
 def with_velocities(obstacles, rng, scale=1.0):

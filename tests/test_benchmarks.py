@@ -66,3 +66,12 @@ def test_scale_finds_the_mpe_peer_or_says_why(monkeypatch, tmp_path):
     peer, why = scale.mpe_peer()
     assert peer is None and "no simple_spread" in why
     assert scale.peer_skip_reason(peer, why, 2, 5) == why
+
+
+def test_stt_tc_min_runs_stt_at_its_own_minimum_and_writes_its_table(tmp_path):
+    import stt_tc_min
+
+    code = stt_tc_min.main(["--seeds", "12000", "--dims", "2", "--ns", "3", "--conditions", "nominal",
+                            "--out", str(tmp_path)])
+    text = (tmp_path / "stt_tc_min.md").read_text()
+    assert code == 0 and "| 2D | nominal | 3 | 2.5" in text and "Held: 1 of 1 episodes." in text

@@ -342,24 +342,24 @@ def test_tightness_is_an_axis_and_every_record_names_its_t_c_rule(tmp_path):
     from stt_apps.compare import write_tightness_report
 
     plan = Plan(methods=("stt", "nominal"), dims=(2,), ns=(3,), conditions=("nominal",),
-                seeds=(1000,), tightness=(1.5, 4.0))
+                seeds=(1000,), tightness=(0.5, 4.0))
     records = run_plan(plan, progress=False)
     assert len(records) == 4
     for r in records:
         assert r["t_c_rule"] == "tightness"
         assert r["tightness_posed"] == pytest.approx(r["tightness"])
-        assert r["stt_tightness_min"] == pytest.approx(4.0, abs=0.05)   # order 1: STT's rule 2
+        assert r["stt_tightness_min"] == pytest.approx(2.5, abs=0.05)   # order 1: STT's rule 2
     stt = {r["tightness"]: r for r in records if r["method"] == "stt"}
-    assert stt[4.0]["success"] and not stt[1.5]["all_reached_by_tc"]     # too tight for its tubes
+    assert stt[4.0]["success"] and not stt[0.5]["all_reached_by_tc"]     # below t_opt: nobody on time
     rows = aggregate(records)
-    assert sorted(r["tightness"] for r in rows) == [1.5, 1.5, 4.0, 4.0]
+    assert sorted(r["tightness"] for r in rows) == [0.5, 0.5, 4.0, 4.0]
     path = write_tightness_report(records, plan, tmp_path, wall_seconds=1.0)
     text = path.read_text()
-    assert "STT feasible from k = 4.00" in text
+    assert "STT feasible from k = 2.50" in text
     assert "| stt | strict success | 0 % | 100 % |" in text
     assert (tmp_path / "tightness.png").stat().st_size > 0
     data = json.loads((tmp_path / "tightness.json").read_text(), parse_constant=_refuse)
-    assert compare.plan_from_json(data["plan"]).tightness == (1.5, 4.0)
+    assert compare.plan_from_json(data["plan"]).tightness == (0.5, 4.0)
 
 
 def test_default_records_say_the_env_set_t_c():

@@ -26,15 +26,16 @@ def _spec(order=1, L=10.0, t_c=20.0, u=3.0, g_min=1.0, f_max=0.0, w_max=0.0, v_o
 
 
 def test_minimum_t_c_follows_the_documented_formulas():
-    """docs/feasibility.md: order 1 t_min = 2 L / (A/2); order 2 2.5 sqrt(6 L / (A/2))
-    (detour allowance 1 and 1.5 of the free run), A = g_min u_max - f_max - w_max;
-    feasible exactly from t_min on."""
+    """docs/feasibility.md: order 1 t_min = 2 L / (0.8 A) = 2.5 t_opt(A); order 2
+    2.5 sqrt(6 L / (0.75 A)) (detour allowance 1 and 1.5 of the free run), A = g_min
+    u_max - f_max - w_max; feasible exactly from t_min on."""
     A = 0.5 * 3.0 - 0.4 - 0.2
     one = feasibility(_spec(1, 10.0, 1.0, 3.0, 0.5, 0.4, 0.2))
-    assert not one.feasible and math.isclose(one.t_c_min, 2 * 10.0 / (A / 2))
+    assert not one.feasible and math.isclose(one.t_c_min, 2 * 10.0 / (0.8 * A))
+    assert math.isclose(one.t_c_min, 2.5 * 10.0 / A)
     assert "t_c = 1 s is below the minimum feasible t_c" in one.reasons[0]
     two = feasibility(_spec(2, 10.0, 1.0, 3.0, 0.5, 0.4, 0.2))
-    assert math.isclose(two.t_c_min, 2.5 * math.sqrt(6 * 10.0 / (A / 2)))
+    assert math.isclose(two.t_c_min, 2.5 * math.sqrt(6 * 10.0 / (0.75 * A)))
     assert "+ 150% for detours" in two.reasons[0] and "+ 100% for detours" in one.reasons[0]
     assert feasibility(_spec(2, 10.0, two.t_c_min, 3.0, 0.5, 0.4, 0.2)).feasible
     assert not feasibility(_spec(2, 10.0, two.t_c_min * 0.999, 3.0, 0.5, 0.4, 0.2)).feasible
@@ -45,7 +46,7 @@ def test_minimum_t_c_follows_the_documented_formulas():
 def test_no_authority_and_fast_obstacles_are_infeasible_at_any_t_c():
     res = feasibility(_spec(u=1.0, g_min=0.5, f_max=0.4, w_max=0.2, t_c=1e6))
     assert not res.feasible and res.t_c_min == math.inf and "no authority" in res.reasons[0]
-    res = feasibility(_spec(t_c=1e6, v_obs=2.0))          # tube speed cap A/2 = 1.5 m/s
+    res = feasibility(_spec(t_c=1e6, v_obs=2.5))          # tube speed cap 0.8 A = 2.4 m/s
     assert not res.feasible and res.t_c_min == math.inf and "obstacles move" in res.reasons[0]
 
 
@@ -311,7 +312,7 @@ def test_order2_disturbance_rate_is_checked_with_the_published_bound():
     one = {**_spec(order=2, t_c=1e3, w_max=0.3), "w_rate_max": 0.0}
     assert feasibility(one).feasible                   # a constant w is the authority's business
     lag = disturbance_lag(2, 2.0, 1.0, 5.0)
-    assert math.isclose(lag, (1.0 - 0.5 * 2.0 / 5.0) / 5.0)
+    assert math.isclose(lag, (1.0 - 0.25 * 2.0 / 5.0) / 5.0)     # a_free = (1 - 0.75) A
 
 
 def test_dense_order2_swaps_are_refused_per_dimension():

@@ -465,15 +465,21 @@ def test_filter_step_does_not_depend_on_the_order_of_the_agents(case, t):
 
 
 @pytest.mark.parametrize("dim", [2, 3])
-@pytest.mark.parametrize("excess", [1.5, 4.0])
+@pytest.mark.parametrize("beyond", [False, True])
 def test_an_obstacle_row_beyond_the_caps_grows_the_ball_to_the_authority_and_no_further(
-        dim, excess):
+        dim, beyond):
     """Decision 9: an order-2 tube heading for an obstacle faster than its acceleration
     cap a can brake within the obstacle row's allowance, h sqrt(2 theta a gap) here,
-    gets up to the whole authority 2a (hard is counted): when the cap's best braking
-    misses the allowance by 1.5 a h^2, 2a meets the row (and the gap keeps 1 - theta of
-    itself); when it misses by 4 a h^2, the tube brakes at exactly 2a and the row stays
-    broken (soft is counted too: no point of the ball met the hard rows)."""
+    gets up to the whole authority G a, G = 1 / tube share (hard is counted): when the
+    cap's best braking misses the allowance by less than (G - 1) a h^2, G a meets the
+    row (and the gap keeps 1 - theta of itself); when it misses by more, the tube
+    brakes at exactly G a and the row stays broken (soft is counted too: no point of
+    the ball met the hard rows)."""
+    from policies.stt.budget import EMERGENCY_GROWTH, TUBE_SHARE
+
+    growth = EMERGENCY_GROWTH[2]
+    assert growth == pytest.approx(1.0 / TUBE_SHARE[2]) and growth > 1.0
+    excess = 2.0 * growth if beyond else 0.5 * (1.0 + growth)
     a, h, gap, r_o, r_min, theta = 1.5, 0.005, 0.01, 0.3, 0.3, 0.5
     allow = min(theta * gap, h * math.sqrt(2.0 * theta * a * gap))   # pair_allowance
     speed = (allow + excess * a * h * h) / h          # the cap's best braking misses by excess
@@ -489,14 +495,14 @@ def test_an_obstacle_row_beyond_the_caps_grows_the_ball_to_the_authority_and_no_
     braking = float(np.linalg.norm(c1 - c0 - v0 * h)) / (a * h * h)
     approach = float((c1 - c0)[0, 0])                 # toward the obstacle
     assert hard == 1 and capped[0]
-    assert 1.0 < braking <= 2.0 + 1e-9
-    if excess < 2.0:
+    assert 1.0 < braking <= growth + 1e-9
+    if not beyond:
         assert soft == 0 and approach <= allow + 1e-12
         assert short.obstacles.max() <= 1e-12
     else:
         assert soft == 1 and approach > allow
-        assert braking == pytest.approx(2.0, abs=1e-9)
-        assert approach == pytest.approx(speed * h - 2.0 * a * h * h, abs=1e-12)
+        assert braking == pytest.approx(growth, abs=1e-9)
+        assert approach == pytest.approx(speed * h - growth * a * h * h, abs=1e-12)
 
 
 # --------------------------------------------------------------------------
@@ -547,23 +553,23 @@ def test_sub_step_displacement_cap_is_half_r_min_as_documented():
                                                          (2, 1.0, 0.0, 0.0), (2, 0.5, 0.4, 0.3)])
 def test_tube_speed_and_acceleration_caps_follow_the_documented_rules(order, g_min, f_max, w_max):
     """docs/decisions.md #9 and #18, derived here from the task (not from the parameter
-    object): A = g_min u_max - f_max - w_max; order 1: |c'| <= A / 2; order 2:
-    |c''| <= A / 2 and |c'| <= 4 L / t_land (L the travel, t_land = (1 - landing
+    object): A = g_min u_max - f_max - w_max; order 1: |c'| <= 0.8 A; order 2:
+    |c''| <= 0.75 A and |c'| <= 4 L / t_land (L the travel, t_land = (1 - landing
     reserve) t_c).  A lone tube with a short t_c runs into the caps: they hold at every
     step and they bind (it reaches 95 % of them).  The caps are the filter's ball
     (#15), so for order 2 the acceleration cap is the harder one: a tube handed 3 x
     the speed cap slows down at exactly the acceleration cap, step by step, until it
     is back under the speed cap."""
     u_max, L = 3.0, 12.0
-    t_c = 0.8 * L / (0.5 * (g_min * u_max - f_max - w_max)) if order == 1 else 6.0
+    t_c = 0.8 * L / (0.8 * (g_min * u_max - f_max - w_max)) if order == 1 else 6.0
     tasks = [dict(start=np.zeros(2), target=np.array([L, 0.0]), start_radius=1.0,
                   target_radius=1.0, t_c=t_c, social=0.5, body_radius=0.1, order=order,
                   action_low=-np.full(2, u_max), action_high=np.full(2, u_max), dt=0.02,
                   g_min=g_min, f_max=f_max, w_max=w_max)]
     cfg = STTConfig.auto(tasks).resolve(tasks)
     A = g_min * u_max - f_max - w_max                     # the documented rules
-    speed_cap = 0.5 * A if order == 1 else 4.0 * L / ((1.0 - cfg.landing_reserve) * t_c)
-    accel_cap = math.inf if order == 1 else 0.5 * A
+    speed_cap = 0.8 * A if order == 1 else 4.0 * L / ((1.0 - cfg.landing_reserve) * t_c)
+    accel_cap = math.inf if order == 1 else 0.75 * A
     params = cfg.tube_params(tasks)
     c, v = np.zeros((1, 2)), np.zeros((1, 2))
     speeds, accels = [], []

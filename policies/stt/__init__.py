@@ -10,7 +10,8 @@ from stt_env.jitcache import guard as _guard
 
 # the compiled kernels call each other across the files of kernels/: numba's own
 # cache key covers one file, the guard all of them (stt_env/jitcache.py)
-_guard(sorted((_Path(__file__).parent / "kernels").glob("*.py")))
+# (and the budget, whose constants the kernels compile in)
+_guard(sorted((_Path(__file__).parent / "kernels").glob("*.py")) + [_Path(__file__).parent / "budget.py"])
 
 from .config import PRESETS, STTConfig  # noqa: E402
 from .control import ControlResult, stt_control  # noqa: E402

@@ -18,7 +18,7 @@ import numpy as np
 
 from stt_env.timing import authority
 
-from .budget import TUBE_SHARE, tube_limits
+from .budget import tube_limits, tube_share
 
 __all__ = ["STTConfig", "PRESETS"]
 
@@ -162,9 +162,9 @@ class STTConfig:
 
     def correction_brake(self, tasks: Sequence[Mapping[str, Any]]) -> np.ndarray:
         """Per-agent deceleration the order-2 stage-1 correction may count on: the half
-        of the authority the tube leaves (1 - TUBE_SHARE); inf for order 1."""
+        of the authority the tube leaves (1 - tube_share); inf for order 1."""
         b = known_bounds(tasks)
-        return np.where(b["order"] == 2, (1.0 - TUBE_SHARE) * guaranteed(b), np.inf)
+        return np.where(b["order"] == 2, (1.0 - tube_share(b["order"])) * guaranteed(b), np.inf)
 
     def correction_slack(self, tasks: Sequence[Mapping[str, Any]]) -> np.ndarray:
         """Per-agent speed the order-2 stage-1 correction gets on top of its braking

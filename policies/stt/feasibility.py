@@ -13,10 +13,10 @@ reason, named by its rule):
 1. authority A = g_min u_max - f_max - w_max > 0 (the input can always beat the
    drift and the disturbance, in any direction);
 2. t_c >= t_min: the shortest prescribed time a tube the agent can follow needs
-   (policies.stt.budget.min_prescribed_time: order 1 (1 + detour) L / (A/2),
-   order 2 (1 + detour) sqrt(6 L / (A/2)));
+   (policies.stt.budget.min_prescribed_time: order 1 (1 + detour) L / (0.8 A)
+   = 2.5 t_opt(A), order 2 (1 + detour) sqrt(6 L / (0.75 A)) = 3.54 t_opt(A));
 3. obstacles no faster than the tube: obstacle speed <= the tube speed cap
-   (order 1, A/2) or <= sqrt((A/2) r_max) (order 2: the speed from which the
+   (order 1, 0.8 A) or <= sqrt(0.75 A r_max) (order 2: the speed from which the
    tube still brakes within r_max);
 4. passages wide enough: the narrowest static gap holds the smallest tube the
    controller builds, PASSAGE_FILL x gap / 2 >= body radius + funnel margin
@@ -25,7 +25,7 @@ reason, named by its rule):
    measured layouts, docs/feasibility.md);
 6. order 2, a disturbance that varies in time: the position-layer disturbance
    of eq. sysdyn_ind changes at up to w_rate_max, which the acceleration left
-   beside the tube, (1 - TUBE_SHARE) A, cannot always cancel; the body then
+   beside the tube, (1 - tube_share) A, cannot always cancel; the body then
    lags its tube by up to (w_max - a_free / Omega) / Omega, Omega =
    w_rate_max / w_max, which must stay within LAG_SHARE of the body radius;
 7. order 2, dense swaps: at most ORDER2_CROWD[dim] agents whose straight
@@ -35,7 +35,7 @@ reason, named by its rule):
    specs (one spec alone does not know the others' paths).
 
 These are sufficient conditions of our discrete-time design with its margins
-(TUBE_SHARE = 1/2 of the authority for the tube, DETOUR = 1 (order 1) or 1.5
+(TUBE_SHARE = 0.8 (order 1) or 0.75 (order 2) of the authority for the tube, DETOUR = 1 (order 1) or 1.5
 (order 2) times the free run again for detours), not necessary ones: a task may
 still succeed below t_min.
 """
@@ -49,7 +49,7 @@ import numpy as np
 
 from stt_env.timing import authority
 
-from .budget import TUBE_SHARE, detour, min_prescribed_time, tube_limits
+from .budget import detour, min_prescribed_time, tube_limits, tube_share
 from .config import PASSAGE_FILL, auto_r_max_and_margin, known_bounds, smallest_r_min
 
 __all__ = ["Feasibility", "feasibility", "feasible_t_c", "COVERAGE_MAX", "LAG_SHARE", "ORDER2_CROWD", "disturbance_lag", "path_crowding"]
@@ -112,7 +112,8 @@ def feasibility(task: Mapping[str, Any] | Sequence[Mapping[str, Any]],
             reasons.append(
                 f"{who}t_c = {b['t_c'][k]:.4g} s is below the minimum feasible t_c = "
                 f"{t_min[k]:.4g} s (distance {b['distance'][k]:.3g} m at a tube {what} of "
-                f"{TUBE_SHARE:.3g} x authority {a[k]:.3g}, + {float(detour(b['order'][k])):.0%} "
+                f"{float(tube_share(b['order'][k])):.3g} x authority {a[k]:.3g}, + "
+                f"{float(detour(b['order'][k])):.0%} "
                 f"for detours)")
         if b["obstacle_speed"][k] > outrun[k]:
             reasons.append(
@@ -143,7 +144,7 @@ def feasibility(task: Mapping[str, Any] | Sequence[Mapping[str, Any]],
             reasons.append(
                 f"{who}disturbance too fast for order 2: w changes at up to "
                 f"{b['w_rate_max'][k]:.3g} m/s^2, the acceleration left beside the tube is "
-                f"{(1.0 - TUBE_SHARE) * a[k]:.3g} m/s^2; the body lags its tube by up to "
+                f"{(1.0 - float(tube_share(2))) * a[k]:.3g} m/s^2; the body lags its tube by up to "
                 f"{lag[k]:.3g} m, above {LAG_SHARE:.0%} of its radius {b['rho'][k]:.3g} m")
         if b["order"][k] == 2 and crowd[k] > crowd_max[k]:
             reasons.append(
@@ -209,7 +210,7 @@ def disturbance_lag(order, a, w_max, w_rate_max):
     body from its tube when its rate exceeds the acceleration left beside the tube.
 
     A wave of amplitude w_max and frequency Omega = w_rate_max / w_max needs an
-    acceleration w_max Omega to cancel; with a_free = (1 - TUBE_SHARE) A the body's
+    acceleration w_max Omega to cancel; with a_free = (1 - tube_share) A the body's
     velocity follows a wave of amplitude a_free / Omega, and the rest moves the body
     by (w_max - a_free / Omega) / Omega. 0 for order 1 (the input acts on the
     position layer itself) and without disturbance."""
@@ -217,7 +218,7 @@ def disturbance_lag(order, a, w_max, w_rate_max):
     w_max, w_rate_max = np.asarray(w_max, float), np.asarray(w_rate_max, float)
     with np.errstate(divide="ignore", invalid="ignore"):
         omega = np.where(w_max > 0.0, w_rate_max / w_max, 0.0)
-        a_free = (1.0 - TUBE_SHARE) * np.maximum(a, 0.0)
+        a_free = (1.0 - tube_share(2)) * np.maximum(a, 0.0)
         lag = np.where(omega > 0.0, np.maximum(w_max - a_free / omega, 0.0) / omega, 0.0)
     return np.where(order == 2, lag, 0.0)
 

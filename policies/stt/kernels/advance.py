@@ -14,6 +14,7 @@ from .scalar import (agent_dprime, agent_gap, agent_term, goal_braking, goal_fac
                      speed_scale, unit_or_axis)
 from .control import control_rows
 from .grid import _dist, build_neighbour_list, list_still_valid, min_pair_gap
+from ..budget import EMERGENCY_GROWTH
 from .lp import LP_FEASIBLE, LP_HARD, filter_fallback, filter_velocity
 
 
@@ -515,7 +516,7 @@ def solve_tube(k, c, tv, age, h, theta, P, obs_pos, obs_vel, obs_rad, obs_mask, 
     its speed cap (order 1) or its acceleration cap about its last velocity (order 2,
     whose speed cap then enters as a cut through the hard rows). A hard row the ball
     cannot meet (an obstacle that needs more than the caps allow) wins over the caps:
-    the ball grows to the robot's whole authority (twice the caps), and if that is not
+    the ball grows to the robot's whole authority (EMERGENCY_GROWTH x the caps), and if that is not
     enough either, the obstacle rows are met as nearly as the ball allows (safety first;
     decision 9 reports the excess).
     Writes delta[k]; returns (the filter status lp.LP_*, whether the ball had to grow)."""
@@ -534,7 +535,7 @@ def solve_tube(k, c, tv, age, h, theta, P, obs_pos, obs_vel, obs_rad, obs_mask, 
     status = LP_HARD
     emergency = False
     x, y, z = dx, dy, dz
-    for grow in range(2):                # the ball x 1, then x 2 (the robot's whole authority)
+    for grow in range(2):                # the ball x 1, then the robot's whole authority
         bound = math.sqrt(ox * ox + oy * oy + oz * oz) + radius
         m, hard = filter_rows(k, c, age, h, theta, P, obs_pos, obs_vel, obs_rad, obs_mask, ptr,
                               idx, delta, forced, relative, lw, ld, w, literal, bound, rows,
@@ -560,7 +561,7 @@ def solve_tube(k, c, tv, age, h, theta, P, obs_pos, obs_vel, obs_rad, obs_mask, 
             break
         emergency = True
         if grow == 0:
-            radius *= 2.0
+            radius *= GROW_ORDER2 if a_k < INF else GROW_ORDER1
             continue
         # no displacement within the robot's authority meets every obstacle row: the
         # one whose largest violation of any row, obstacle or neighbour, is least (a
@@ -573,6 +574,8 @@ def solve_tube(k, c, tv, age, h, theta, P, obs_pos, obs_vel, obs_rad, obs_mask, 
 
 
 BRAKE_SHARE_MIN = 0.25   # the smallest part of a pair's braked distance a tube takes
+# numba freezes scalar globals, not a dict: the emergency growth of each order
+GROW_ORDER1, GROW_ORDER2 = EMERGENCY_GROWTH[1], EMERGENCY_GROWTH[2]
 
 
 # a margin counts as crossed below -CROSS_TOL x its size: the filter puts tubes on its
