@@ -195,7 +195,7 @@ def main() -> None:
     ref_after = machine.reference_seconds()
     lines = ["# Speed and scale", "",
              f"One run of `python benchmarks/scale.py` (steps {args.steps}, repeats {args.repeats}), medians; "
-             f"machine {platform.machine()}, Python {platform.python_version()}. Goals (issue 6): {GOALS}.",
+             f"machine {platform.machine()}, Python {platform.python_version()}. Goals: {GOALS}.",
              "n ≥ 100 uses the constant-density crowd layout. *env*: default per-agent info dicts; "
              "*env, arrays*: `step_infos=\"arrays\"` (same quantities as arrays, no per-agent dicts). "
              "*STT kernel*: the compiled step measured inside the env loop (the env stepped between "

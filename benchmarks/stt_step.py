@@ -38,7 +38,7 @@ from stt_env import nav2d_v0, nav3d_v0
 
 # Paper Table 2 (MATLAB, their machine), ms per step for all agents.
 PAPER_MS = {2: {5: 0.06, 10: 0.18, 20: 0.86}, 3: {5: 0.06, 10: 0.16, 20: 0.64}}
-GOALS_US = {20: 10.0, 1000: 300.0}       # issue 6: <= 10 us at n = 20, <= 0.3 ms at n = 1000 (2D)
+GOALS_US = {20: 10.0, 1000: 300.0}       # targets: <= 10 us at n = 20, <= 0.3 ms at n = 1000 (2D)
 
 # Pure-numpy STTPolicy.act (the implementation before the numba kernels), measured
 # on the development machine with this script (median us of act; 200 steps for
@@ -313,7 +313,7 @@ def main() -> None:
               f"{r['env_med'] / r['act_med']:.1f}× |" for r in rows]
     lines += [
         "",
-        f"Goals (issue 6): kernel ≤ {GOALS_US[20]:.0f} µs at n = 20 (2D and 3D), ≤ "
+        f"Goals: kernel ≤ {GOALS_US[20]:.0f} µs at n = 20 (2D and 3D), ≤ "
         f"{GOALS_US[1000] / 1e3:.1f} ms at n = 1000 in 2D. \"numpy before\" is the pure-numpy",
         "`STTPolicy.act` that preceded the kernels (same script, same machine, quoted).",
         "The gap between *act* and *kernel* is Python around the compiled step: the",

@@ -57,7 +57,7 @@ class Mutant:
     what: str
 
 
-# The seven bugs that survived the fast suite when issue 19 was filed (the tube's
+# The first round: seven realistic slips the fast suite once missed (the tube's
 # step cap belongs to the STT controller's tests and is not in this list).
 PLANTED = [
     Mutant("monitor-late-by-one-step", "stt_env/monitor.py",
@@ -87,7 +87,7 @@ ENV_LIFECYCLE_TESTS = ("tests/test_env_lifecycle.py", "tests/test_dynamics.py")
 RULE_TESTS = ("tests/test_rules.py", "tests/test_policy_lifecycle.py")
 RESUME_TESTS = ("tests/test_compare.py",)
 
-# A second round (issue 29): slips in a policy's lifecycle (reset in mid-episode,
+# A second round: slips in a policy's lifecycle (reset in mid-episode,
 # reuse over episodes), in the env's reset and action checks, in documented rules,
 # in the certificate's report and in a sweep's resume. Each is caught by the fast
 # suite (docs/testing.md lists the first failing test).
