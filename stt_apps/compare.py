@@ -860,7 +860,7 @@ def narrow_passage_study(out_dir: Path, methods=("sbc_literal", "sbc", "stt"), s
     from stt_env import nav2d_v0
 
     from .evaluation import run_episode
-    from .plotting import _draw, _limits  # noqa: PLC2701 - same package
+    from .plotting import _draw, _legend_outside, _limits, scene_legend_handles  # noqa: PLC2701
 
     out, results = {}, {}
     for m in methods:
@@ -878,16 +878,26 @@ def narrow_passage_study(out_dir: Path, methods=("sbc_literal", "sbc", "stt"), s
                   "crossing_times": cross, "reach_time": [round(v, 2) if np.isfinite(v) else None
                                                          for v in s["reach_time"]]}
         results[m] = res
-    fig = Figure(figsize=(6.0 * len(methods), 3.4), dpi=100)
+    fig = Figure(figsize=(5.2 * len(methods), 3.3), dpi=100)
     FigureCanvasAgg(fig)
+    limits = np.stack([_limits(r) for r in results.values()])   # one frame for every panel
+    limits = np.stack([limits[:, 0].min(axis=0), limits[:, 1].max(axis=0)])
     for i, m in enumerate(methods):
         ax = fig.add_subplot(1, len(methods), i + 1)
         res = results[m]
-        _draw(ax, res, res.positions.shape[0] - 1, _limits(res))
-        ax.set_title(f"{m}: s = 0.1 (yellow) / 0.9 (blue)", fontsize=9)
+        _draw(ax, res, res.positions.shape[0] - 1, limits)
+        first = [c for c in out[m]["crossing_times"] if c is not None]
+        order = ("nobody passes" if not first else
+                 "s = 0.1 passes first" if out[m]["crossing_times"][0] is not None
+                 and (out[m]["crossing_times"][1] is None
+                      or out[m]["crossing_times"][0] <= out[m]["crossing_times"][1])
+                 else "s = 0.9 passes first")
+        ax.set_title(f"{m}: {order}; {'success' if out[m]['success'] else 'no success'}", fontsize=9)
+    fig.suptitle("narrow passage, social indices 0.1 / 0.9: paths to the end of the episode", fontsize=10)
     fig.tight_layout()
+    _legend_outside(fig, scene_legend_handles(results[methods[-1]]))
     out_dir.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_dir / "narrow_passage.png")
+    fig.savefig(out_dir / "narrow_passage.png", bbox_inches="tight")
     return out
 
 
@@ -974,7 +984,7 @@ def deadlock_figure(path: str | Path, seed: int = 6000, n: int = 10, dim: int = 
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from .plotting import _draw, _limits  # noqa: PLC2701 - same package
+    from .plotting import _draw, _legend_outside, _limits, scene_legend_handles  # noqa: PLC2701
 
     rows = [[b + LITERAL for b in BASELINES], list(BASELINES)]
     fig = Figure(figsize=(4.0 * len(BASELINES), 8.4), dpi=100)
@@ -993,7 +1003,8 @@ def deadlock_figure(path: str | Path, seed: int = 6000, n: int = 10, dim: int = 
     fig.suptitle(f"random_swap {dim}D, n = {n}, seed {seed}, nominal: literal (top) and with "
                  "deadlock resolution (bottom)", fontsize=11)
     fig.tight_layout()
-    fig.savefig(path)
+    _legend_outside(fig, scene_legend_handles(res))
+    fig.savefig(path, bbox_inches="tight")
     return out
 
 
