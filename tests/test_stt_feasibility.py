@@ -46,7 +46,7 @@ def test_minimum_t_c_follows_the_documented_formulas():
 def test_no_authority_and_fast_obstacles_are_infeasible_at_any_t_c():
     res = feasibility(_spec(u=1.0, g_min=0.5, f_max=0.4, w_max=0.2, t_c=1e6))
     assert not res.feasible and res.t_c_min == math.inf and "no authority" in res.reasons[0]
-    res = feasibility(_spec(t_c=1e6, v_obs=2.5))          # tube speed cap 0.8 A = 2.4 m/s
+    res = feasibility(_spec(t_c=1e6, v_obs=2.0))          # rule 3: half the authority, 1.5 m/s
     assert not res.feasible and res.t_c_min == math.inf and "obstacles move" in res.reasons[0]
 
 

@@ -15,8 +15,8 @@ reason, named by its rule):
 2. t_c >= t_min: the shortest prescribed time a tube the agent can follow needs
    (policies.stt.budget.min_prescribed_time: order 1 (1 + detour) L / (0.8 A)
    = 2.5 t_opt(A), order 2 (1 + detour) sqrt(6 L / (0.75 A)) = 3.54 t_opt(A));
-3. obstacles no faster than the tube: obstacle speed <= the tube speed cap
-   (order 1, 0.8 A) or <= sqrt(0.75 A r_max) (order 2: the speed from which the
+3. obstacles slow enough to leave: obstacle speed <= OBSTACLE_SHARE A = A/2
+   (order 1) or <= sqrt((A/2) r_max) (order 2: the speed from which the
    tube still brakes within r_max);
 4. passages wide enough: the narrowest static gap holds the smallest tube the
    controller builds, PASSAGE_FILL x gap / 2 >= body radius + funnel margin
@@ -49,13 +49,14 @@ import numpy as np
 
 from stt_env.timing import authority
 
-from .budget import detour, min_prescribed_time, tube_limits, tube_share
+from .budget import detour, min_prescribed_time, tube_share
 from .config import PASSAGE_FILL, auto_r_max_and_margin, known_bounds, smallest_r_min
 
-__all__ = ["Feasibility", "feasibility", "feasible_t_c", "COVERAGE_MAX", "LAG_SHARE", "ORDER2_CROWD", "disturbance_lag", "path_crowding"]
+__all__ = ["Feasibility", "feasibility", "feasible_t_c", "COVERAGE_MAX", "LAG_SHARE", "OBSTACLE_SHARE", "ORDER2_CROWD", "disturbance_lag", "path_crowding"]
 
 COVERAGE_MAX = 0.05   # obstacle area (volume) share of the workspace accepted (rule 5)
 LAG_SHARE = 0.5       # order 2: the disturbance lag may use this much of the body radius (rule 6)
+OBSTACLE_SHARE = 0.5  # rule 3: obstacles slower than this share of the authority (speed or braking)
 ORDER2_CROWD = {2: 5, 3: 20}   # order 2: most paths through one cell accepted, per dimension (rule 7)
 
 
@@ -94,11 +95,12 @@ def feasibility(task: Mapping[str, Any] | Sequence[Mapping[str, Any]],
     a = authority(b["u_max"], b["g_min"], b["f_max"], b["w_max"])
     t_min = min_prescribed_time(b["order"], b["distance"], b["u_max"], b["g_min"], b["f_max"],
                                 b["w_max"])
-    speed, accel = tube_limits(b["order"], b["distance"], b["t_c"], b["u_max"], b["g_min"],
-                               b["f_max"], b["w_max"])
     radius = np.array([float(tk.get("target_radius", np.inf)) for tk in tasks]) \
         if r_max is None else np.broadcast_to(np.asarray(r_max, float), (len(tasks),))
-    outrun = np.where(b["order"] == 1, speed, np.sqrt(np.maximum(accel, 0.0) * radius))
+    # rule 3 keeps the margin of the former half share: with the tube's whole share the
+    # body has too little left to correct among moving obstacles (docs/feasibility.md)
+    escape = OBSTACLE_SHARE * np.maximum(a, 0.0)
+    outrun = np.where(b["order"] == 1, escape, np.sqrt(escape * radius))
     reasons = []
     for k, tk in enumerate(tasks):
         who = "" if single else f"agent {int(tk.get('index', k))}: "
