@@ -283,14 +283,13 @@ def posed_tightness(env) -> tuple[float, float]:
     the largest over its agents: how tight the task is, and where STT's
     feasibility boundary lies (policies.stt.feasibility, rule 2) on that scale."""
     from policies.stt.feasibility import feasibility
-    from stt_env.timing import authority, time_optimal
+    from stt_env.timing import lone_time_optimal
 
     task = env.unwrapped.task
     specs = [env.unwrapped.task_spec(a) for a in env.possible_agents]
     t_c = np.asarray(task.t_c, float)
-    dist = np.linalg.norm(task.target - task.start, axis=1)
-    a = authority(task.action_bound, *(np.array([s[key] for s in specs]) for key in ("g_min", "f_max", "w_max")))
-    t_opt = time_optimal(task.order, dist, a)
+    t_opt = lone_time_optimal(task.order, task.start, task.target, task.action_bound,
+                              *(np.array([s[key] for s in specs]) for key in ("g_min", "f_max", "w_max")))
     with np.errstate(divide="ignore", invalid="ignore"):
         posed = np.where(t_opt > 0, t_c / t_opt, np.inf)
         stt = np.where(t_opt > 0, np.asarray(feasibility(specs).t_c_min, float) / t_opt, np.inf)

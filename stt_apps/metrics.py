@@ -89,14 +89,9 @@ def lateral_deviation(positions, start, target) -> np.ndarray:
     """Per agent, the largest distance of its recorded positions ``(T, n, d)`` from the
     segment from ``start (n, d)`` to ``target (n, d)`` (a zero-length segment: from
     the start point)."""
-    p = np.asarray(positions, float)
-    a, b = np.asarray(start, float), np.asarray(target, float)
-    ab = b - a
-    length2 = np.einsum("ni,ni->n", ab, ab)
-    along = np.einsum("tni,ni->tn", p - a[None], ab) / np.where(length2 > 0.0, length2, 1.0)
-    along = np.clip(np.where(length2 > 0.0, along, 0.0), 0.0, 1.0)
-    nearest = a[None] + along[..., None] * ab[None]
-    return np.linalg.norm(p - nearest, axis=-1).max(axis=0)
+    offset, _, _ = _segment_offsets(np.asarray(positions, float), np.asarray(start, float),
+                                    np.asarray(target, float))
+    return offset.max(axis=0)
 
 
 def yield_share(deviation, k: int, l: int, min_total: float = 0.0) -> float | None:

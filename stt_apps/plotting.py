@@ -59,16 +59,17 @@ def _legend_outside(fig, handles, ncol: int | None = None) -> None:
                frameon=False, ncol=ncol or 1)
 
 
-def _method_handles(methods, kind: str):
+def _method_handles(methods, kind: str, markers=("o",)):
+    """Legend entries: bars, or lines with the q-th method's marker ``markers[q % len]``."""
     handles = []
-    for m in methods:
+    for q, m in enumerate(methods):
         st = method_style(m)
         if kind == "bar":
             handles.append(Patch(facecolor=st["color"], edgecolor=st["edgecolor"], hatch=st["hatch"],
                                  label=m))
         else:
-            handles.append(Line2D([], [], color=st["edgecolor"], ls=st["linestyle"], marker="o",
-                                  mfc=st["color"], label=m))
+            handles.append(Line2D([], [], color=st["edgecolor"], ls=st["linestyle"],
+                                  marker=markers[q % len(markers)], mfc=st["color"], label=m))
     return handles
 
 
@@ -492,9 +493,7 @@ def tightness_figure(rows: list[dict], plan, path: str | Path):
     fig.suptitle(f"{getattr(plan, 'scenario', 'random_swap')}, n = {n}: rates against the\nprescribed "
                  "time's tightness (dotted: STT's feasibility boundary)", fontsize=10)
     fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - 0.6 / (2.6 * len(TIGHTNESS_METRICS) + 0.6)))
-    handles = [Line2D([], [], color=method_style(m)["edgecolor"], ls=method_style(m)["linestyle"],
-                      marker=TIGHTNESS_MARKERS[q % len(TIGHTNESS_MARKERS)], mfc=method_style(m)["color"],
-                      label=m) for q, m in enumerate(methods)]
+    handles = _method_handles(methods, "line", TIGHTNESS_MARKERS)
     handles.append(Line2D([], [], color=method_style("stt")["edgecolor"], ls=":", label="STT feasible from"))
     _legend_outside(fig, handles)
     fig.savefig(path, bbox_inches="tight")

@@ -26,7 +26,7 @@ import numpy as np
 
 from . import validation as check
 from .dynamics import disturbance_rate_bound
-from .timing import authority, default_tightness, time_optimal
+from .timing import default_tightness, lone_time_optimal
 from .obstacles import ObstacleSet
 from .task import Task, validate_task
 
@@ -429,12 +429,10 @@ def _prescribe(raw: dict, order: int, n: int, bounds: dict, tightness: float | N
     t_opt(A) exactly, common (the longest t_opt of the team) where the scenario's
     t_c is common, per agent where it is staggered.  The horizon moves by as much
     as the latest t_c."""
-    distance = np.linalg.norm(np.asarray(raw["target"], float) - np.asarray(raw["start"], float),
-                              axis=1)
     bound = check.per_agent("action_bound", raw["action_bound"], n, 0.0, check.LARGE, low_open=True)
-    a = authority(bound, bounds.get("g_min", 1.0), bounds.get("f_max", 0.0), bounds.get("w_max", 0.0))
     k = default_tightness(order) if tightness is None else tightness
-    need = k * time_optimal(order, distance, a)
+    need = k * lone_time_optimal(order, raw["start"], raw["target"], bound, bounds.get("g_min", 1.0),
+                                 bounds.get("f_max", 0.0), bounds.get("w_max", 0.0))
     if not np.all(np.isfinite(need)):
         if tightness is not None:
             raise ValueError(f"tightness={tightness!r}: some agent has no authority (g_min u_max <= "

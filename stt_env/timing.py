@@ -49,6 +49,14 @@ def time_optimal(order, distance, authority_):
     return np.where(a > 0.0, t, np.inf)
 
 
+def lone_time_optimal(order, start, target, u_max, g_min=1.0, f_max=0.0, w_max=0.0):
+    """t_opt(A) of each agent of a task: ``time_optimal`` over its distance
+    ||target - start|| (rows of ``(n, d)`` arrays) with the authority its action
+    bound and the known bounds leave."""
+    distance = np.linalg.norm(np.asarray(target, float) - np.asarray(start, float), axis=1)
+    return time_optimal(order, distance, authority(u_max, g_min, f_max, w_max))
+
+
 def default_tightness(order) -> float:
     """``DEFAULT_TIGHTNESS`` of an input order (1 or 2)."""
     return DEFAULT_TIGHTNESS[int(order)]

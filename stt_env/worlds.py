@@ -102,7 +102,7 @@ class Pymunk2DWorld:
         self.space.gravity = (0.0, 0.0)
         # No cached arbiters between steps: with persistence, the order in which
         # chipmunk solves simultaneous contacts depends on memory addresses and a
-        # run is not bit-reproducible across processes (pymunk issue #181).
+        # run is not bit-reproducible across processes (a known chipmunk behaviour).
         self.space.collision_persistence = 0
         self.contacts = ContactLog(self.n)
         self.agent_bodies: list[pymunk.Body] = []
