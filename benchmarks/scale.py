@@ -49,7 +49,12 @@ from stt_env import nav2d_v0, nav3d_v0  # noqa: E402
 
 NS = (5, 10, 20, 100, 1000)
 PEER_MAX_N = 20  # MPE steps every pair of entities in Python: kept to the paper's sizes
-GOALS = "STT kernel <= 10 µs at n = 20 (2D, 3D), <= 300 µs at n = 1000 (2D); env >= 100k agent-steps/s at n = 20 and >= 300k at n = 1000 (2D)"
+GOALS = ("STT kernel <= 10 µs at n = 20 (2D, 3D), <= 300 µs at n = 1000 (2D); STT act per agent at "
+         "n = 1000 no more than at n = 20 (2D, 3D: O(n)); env >= 100k agent-steps/s at n = 20 and "
+         ">= 300k at n = 1000 (2D)")
+# STT is timed from this step on: past the start, in the crowded middle of the swap, where
+# fast tubes with long braking reaches meet slow ones (the case that once made 3D act O(n^2))
+STT_WARMUP = 50
 
 
 def crowd_kw(dim: int, n: int) -> dict:
@@ -179,7 +184,7 @@ def main() -> None:
         for n in NS:
             kw = crowd_kw(dim, n)
             steps = args.steps if n < 1000 else max(30, args.steps // 4)
-            act_us, kernel_us = stt_step.measure(mod, n, steps, 10, **kw)
+            act_us, kernel_us = stt_step.measure(mod, n, steps, STT_WARMUP, **kw)
             rate = env_throughput.measure(mod, n, steps, args.repeats, **kw) * n
             lean = env_throughput.measure(mod, n, steps, args.repeats, step_infos="arrays", **kw) * n
             why = peer_skip_reason(peer_module, peer_name, dim, n)
@@ -204,18 +209,29 @@ def main() -> None:
              f"{ref_after:.2f} s after (this machine has measured 0.4-1.6 s on the same day).", "",
              f"Peer: MPE `{peer_name if peer_module else 'simple_spread'}`"
              + (f" (mpe2 {_version('mpe2')})" if peer_module else f": {peer_name}") + ".", "",
-             "| dim | n | STT act (µs) | STT kernel (µs) | env agent-steps/s | env, arrays | "
-             "MPE simple_spread agent-steps/s | ours / MPE |",
-             "|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             f"STT is timed from step {STT_WARMUP} on (the crowded middle of the swap).", "",
+             "| dim | n | STT act (µs) | STT act per agent (µs) | STT kernel (µs) | env agent-steps/s | "
+             "env, arrays | MPE simple_spread agent-steps/s | ours / MPE |",
+             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         peer = f"{r['peer']:,.0f}" if r["peer"] else f"– ({r['peer_skip']})"
         ratio = f"{r['env'] / r['peer']:.0f}×" if r["peer"] else "–"
-        lines.append(f"| {r['dim']}D | {r['n']} | {r['act']:.1f} | {r['kernel']:.1f} | {r['env']:,.0f} | "
-                     f"{r['lean']:,.0f} | {peer} | {ratio} |")
-    lines += ["", "![cost against n](scale.png)", ""]
+        lines.append(f"| {r['dim']}D | {r['n']} | {r['act']:.1f} | {r['act'] / r['n']:.2f} | "
+                     f"{r['kernel']:.1f} | {r['env']:,.0f} | {r['lean']:,.0f} | {peer} | {ratio} |")
+    lines += ["", "STT act per agent, n = 1000 against n = 20 (goal <= 1, O(n)): "
+              + "; ".join(per_agent_growth(rows, dim) for dim in (2, 3)) + ".",
+              "", "![cost against n](scale.png)", ""]
     lines += construction_lines(built)
     path = report.write(args.out, "scale.md", "\n".join(lines))
     _plot(rows, path.with_suffix(".png"))
+
+
+def per_agent_growth(rows, dim: int, small: int = 20, large: int = 1000) -> str:
+    """'3D 0.62x': STT act per agent at n = ``large`` over n = ``small``."""
+    per = {r["n"]: r["act"] / r["n"] for r in rows if r["dim"] == dim}
+    if small not in per or large not in per:
+        return f"{dim}D not measured"
+    return f"{dim}D {per[large] / per[small]:.2f}x"
 
 
 def _version(package: str) -> str:

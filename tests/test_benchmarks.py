@@ -75,3 +75,11 @@ def test_stt_tc_min_runs_stt_at_its_own_minimum_and_writes_its_table(tmp_path):
                             "--out", str(tmp_path)])
     text = (tmp_path / "stt_tc_min.md").read_text()
     assert code == 0 and "| 2D | nominal | 3 | 2.5" in text and "Held: 1 of 1 episodes." in text
+
+
+def test_scale_reports_the_per_agent_growth_of_stt_act():
+    """The O(n) check of benchmarks/scale.py: per-agent act at n = 1000 over n = 20."""
+    scale = pytest.importorskip("scale")
+    rows = [dict(dim=3, n=20, act=200.0), dict(dim=3, n=1000, act=5000.0), dict(dim=2, n=20, act=100.0)]
+    assert scale.per_agent_growth(rows, 3) == "3D 0.50x"
+    assert scale.per_agent_growth(rows, 2) == "2D not measured"

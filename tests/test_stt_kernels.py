@@ -174,6 +174,28 @@ def test_grid_and_all_pairs_are_identical(dim):
     assert K.min_pair_gap(c3, dim, radii, True) == K.min_pair_gap(c3, dim, radii, False)
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+def test_grid_lists_with_uneven_reaches_equal_all_pairs(dim):
+    """A few fast tubes with long reaches among many slow ones (the order-2 braking
+    reach of list_reach): the grid list, which sizes its cells by the shortest reach
+    and lets each tube search as far as its own, equals the all-pairs list."""
+    rng = np.random.default_rng(10 + dim)
+    n = 400
+    c3 = np.zeros((n, 3))
+    c3[:, :dim] = rng.uniform(-6.0, 6.0, (n, dim))
+    reach = rng.uniform(0.3, 0.6, n)
+    fast = rng.choice(np.arange(4, n), 5, replace=False)
+    reach[fast] = rng.uniform(2.0, 5.0, 5)
+    reach[:3] = reach[3]                 # ties: the pair is found from the lower index
+    for skin in (0.0, 0.25):
+        grid = K.build_neighbour_list(c3, dim, reach, skin, True)
+        pairs = K.build_neighbour_list(c3, dim, reach, skin, False)
+        lengths = np.diff(pairs[0])      # the fast tubes see far: a real test
+        assert lengths[fast].min() > 3 * max(np.median(lengths), 1.0)
+        assert np.array_equal(grid[0], pairs[0])
+        assert np.array_equal(grid[1][:grid[0][-1]], pairs[1][:pairs[0][-1]])
+
+
 def _policy_run(mod, n, steps, grid=None, seed=0, **kw):
     from policies import make_policy
     env = mod.parallel_env(scenario="random_swap", n_agents=n, **kw)

@@ -76,35 +76,53 @@ def build_grid(c, dim, cell, max_cells):
 
 
 @njit(**_JIT_INLINE)
-def _sort_small(a, m):
-    """Insertion sort of a[:m] (neighbour lists are short)."""
-    for i in range(1, m):
+def _sort_small(a, lo, hi):
+    """Insertion sort of a[lo:hi] (most neighbour lists are short)."""
+    for i in range(lo + 1, hi):
         v = a[i]
         j = i - 1
-        while j >= 0 and a[j] > v:
+        while j >= lo and a[j] > v:
             a[j + 1] = a[j]
             j -= 1
         a[j + 1] = v
 
 
 @njit(**_JIT_INLINE)
-def _grid_candidates(c, k, r_max, skin, geom, start, members, coords, out):
-    """Agents l != k in the 3^d cells around k within r_max,k + r_max,l + skin,
-    written to out (sorted); returns their number."""
+def _larger_reach(r_max, k, l):
+    """True when the pair (k, l) is found from k: k has the larger reach (ties: the
+    lower index)."""
+    return r_max[l] < r_max[k] or (r_max[l] == r_max[k] and l > k)
+
+
+@njit(**_JIT_INLINE)
+def _grid_pairs(c, r_max, skin, geom, start, members, coords, ptr, idx, fill):
+    """Every listed pair (||c_k - c_l|| <= r_max,k + r_max,l + skin) once, found from
+    the tube with the larger reach within its own search radius 2 r_max,k + skin, so
+    one fast tube widens only its own search, not everybody's. Counts each pair for
+    both tubes into ptr[k + 1] (``fill`` False) or writes it into both lists at their
+    cursors ptr (``fill`` True)."""
+    cell = geom[3]
     nx, ny, nz = int(geom[4]), int(geom[5]), int(geom[6])
-    ix, iy, iz = coords[k, 0], coords[k, 1], coords[k, 2]
-    m = 0
-    for gx in range(max(ix - 1, 0), min(ix + 2, nx)):
-        for gy in range(max(iy - 1, 0), min(iy + 2, ny)):
-            for gz in range(max(iz - 1, 0), min(iz + 2, nz)):
-                cid = (gx * ny + gy) * nz + gz
-                for s in range(start[cid], start[cid + 1]):
-                    l = members[s]
-                    if l != k and _dist(c, k, l) <= r_max[k] + r_max[l] + skin:
-                        out[m] = l
-                        m += 1
-    _sort_small(out, m)
-    return m
+    for k in range(c.shape[0]):
+        ix, iy, iz = coords[k, 0], coords[k, 1], coords[k, 2]
+        R = int(math.ceil((2.0 * r_max[k] + skin) / cell))
+        for gx in range(max(ix - R, 0), min(ix + R + 1, nx)):
+            for gy in range(max(iy - R, 0), min(iy + R + 1, ny)):
+                for gz in range(max(iz - R, 0), min(iz + R + 1, nz)):
+                    cid = (gx * ny + gy) * nz + gz
+                    for s in range(start[cid], start[cid + 1]):
+                        l = members[s]
+                        if l == k or not _larger_reach(r_max, k, l):
+                            continue
+                        if _dist(c, k, l) <= r_max[k] + r_max[l] + skin:
+                            if fill:
+                                idx[ptr[k]] = l
+                                ptr[k] += 1
+                                idx[ptr[l]] = k
+                                ptr[l] += 1
+                            else:
+                                ptr[k + 1] += 1
+                                ptr[l + 1] += 1
 
 
 @njit(**_JIT)
@@ -129,20 +147,26 @@ def build_neighbour_list(c, dim, r_max, skin, use_grid):
                     idx[m] = l
                     m += 1
         return ptr, idx
-    r_top = 0.0
+    # cells sized by the longest reach while reaches are alike (every tube searches its
+    # 3^d cells); else by most tubes' reach (90th percentile), and a faster tube
+    # searches farther, alone, instead of coarsening everybody's cells
+    r_cell = np.sort(r_max)[(9 * (n - 1)) // 10] if n > 0 else 0.0
+    r_top = r_max.max() if n > 0 else 0.0
+    if r_top <= 2.0 * r_cell:
+        r_cell = r_top
+    geom, start, members, coords = build_grid(c, dim, 2.0 * r_cell + skin, max(2 * n, 27))
+    idx = np.empty(1, dtype=np.int64)
+    _grid_pairs(c, r_max, skin, geom, start, members, coords, ptr, idx, False)
     for k in range(n):
-        if r_max[k] > r_top:
-            r_top = r_max[k]
-    geom, start, members, coords = build_grid(c, dim, 2.0 * r_top + skin, max(2 * n, 27))
-    tmp = np.empty(n, dtype=np.int64)
-    for k in range(n):
-        ptr[k + 1] = ptr[k] + _grid_candidates(c, k, r_max, skin, geom, start, members, coords,
-                                               tmp)
+        ptr[k + 1] += ptr[k]
     idx = np.empty(max(ptr[n], 1), dtype=np.int64)
-    for k in range(n):
-        m = _grid_candidates(c, k, r_max, skin, geom, start, members, coords, tmp)
-        for i in range(m):
-            idx[ptr[k] + i] = tmp[i]
+    cursor = ptr[:n].copy()
+    _grid_pairs(c, r_max, skin, geom, start, members, coords, cursor, idx, True)
+    for k in range(n):                   # sorted, as the brute-force builder gives
+        if ptr[k + 1] - ptr[k] <= 32:
+            _sort_small(idx, ptr[k], ptr[k + 1])
+        else:
+            idx[ptr[k]:ptr[k + 1]].sort()
     return ptr, idx
 
 
