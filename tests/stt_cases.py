@@ -96,6 +96,7 @@ def filter_shortfalls(c0, v0, c1, t, h, params, obstacles) -> Shortfalls:
     * obstacles: the gap to the obstacle where its velocity takes it, o + v h, becomes
       at least 1 - theta of the gap to its path over the sweep time T (o + s v,
       0 <= s <= T; T = (r_o + r_min) / v_cap, order 2 at least sqrt(2 (r_o + r_min)/a));
+      a crossed one reopens by theta of its depth, order 2 by at most h sqrt(2 theta a depth);
     * speed: |Delta| <= min(max_step, v_cap h);
     * accel (order 2): |Delta - v0 h| <= a h^2."""
     theta = params.gap_fraction
@@ -123,7 +124,15 @@ def filter_shortfalls(c0, v0, c1, t, h, params, obstacles) -> Shortfalls:
     path_gap = np.linalg.norm(rel - ahead[..., None] * vel, axis=-1) - side
     new_gap = np.linalg.norm(c1[:, None, :] - (obstacles.positions + h * vel), axis=-1) \
         - obstacles.radii - r_min[:, None]
-    obs = np.where(obstacles.mask, (1.0 - theta) * path_gap - new_gap, -np.inf)
+    # a crossed path gap reopens by theta of its depth, for order 2 no faster than the
+    # speed sqrt(2 theta a depth) the acceleration cap builds over the depth
+    depth = np.maximum(-path_gap, 0.0)
+    a = np.where(np.isfinite(params.max_accel), params.max_accel, np.inf)[:, None]
+    with np.errstate(invalid="ignore"):
+        reopen = np.minimum(theta * depth, h * np.sqrt(2.0 * theta * a * depth))
+    reopen = np.where(depth > 0.0, reopen, 0.0)
+    required = np.where(path_gap < 0.0, path_gap + reopen, (1.0 - theta) * path_gap)
+    obs = np.where(obstacles.mask, required - new_gap, -np.inf)
     delta = c1 - c0
     step = np.minimum(params.max_step, params.max_speed * h)
     speed = np.linalg.norm(delta, axis=1) - step

@@ -54,6 +54,19 @@ def test_swap_cube_second_order_paper_parameters():
     _assert_tras_and_certificate(res)
 
 
+@pytest.mark.parametrize("seed", [6000, 6009])
+def test_uavs_between_orbiting_obstacles_stay_in_their_tubes(seed):
+    """random_swap 3D, n = 10 among 8 orbiting obstacles (accepted by the feasibility
+    check): tubes squeezed between two obstacles once had to reopen a predicted
+    crossing at 100/s of its depth, were thrown at the other obstacle by emergency
+    steps, shrank to 0.03 m and lost their bodies (docs/decisions.md #3: the reopening
+    of an obstacle row is bounded by the acceleration cap)."""
+    res, pol = _episode(nav3d_v0, seed=seed, scenario="random_swap", n_agents=10,
+                        n_obstacles=8)
+    _assert_tras_and_certificate(res)
+    assert pol.diagnostics.left_tube_steps == 0
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("social", [(0.7, 0.3), (0.3, 0.7)])
 def test_arena_two_robots_among_moving_obstacles(social):

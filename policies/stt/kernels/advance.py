@@ -135,6 +135,19 @@ def pair_allowance(gap, theta, h, brake):
 
 
 @njit(**_JIT_INLINE)
+def obstacle_allowance(gap, theta, h, a):
+    """pair_allowance for an obstacle row (docs/decisions.md #3). Its gap is taken to
+    the obstacle's path over the sweep time, a prediction: a crossed one (gap < 0)
+    reopens by theta of its depth, but for order 2 no faster than the speed
+    sqrt(2 theta a depth) the acceleration cap a builds over that depth (the braking
+    curve of pair_allowance, mirrored). Asking theta of the depth per sub-step (100/s)
+    of an order-2 tube forced emergency steps that threw it at the next obstacle."""
+    if gap <= 0.0 and a < INF:
+        return max(theta * gap, -h * math.sqrt(2.0 * theta * a * -gap))
+    return pair_allowance(gap, theta, h, a)
+
+
+@njit(**_JIT_INLINE)
 def braking_share(phi):
     """Tube k's part of a pair's braking distance: 1 - phi_kl (eq. SIF: the more
     altruistic tube brakes sooner), kept within [BRAKE_SHARE_MIN, 1 - BRAKE_SHARE_MIN]
@@ -442,7 +455,7 @@ def filter_rows(k, c, age, h, theta, P, obs_pos, obs_vel, obs_rad, obs_mask, ptr
         dist = math.sqrt(dx * dx + dy * dy + dz * dz)
         ux, uy, uz = unit_or_axis(dx, dy, dz, dist)
         gap = obstacle_gap(dist, obs_rad[k, j], r_min_k)
-        b = h * (ux * vx + uy * vy + uz * vz) - pair_allowance(gap, theta, h, a_k)
+        b = h * (ux * vx + uy * vy + uz * vz) - obstacle_allowance(gap, theta, h, a_k)
         m = push_row(rows, m, ux, uy, uz, b, bound)
     # two obstacles that leave (or will leave, within the sweep time) no room for the
     # tube between them are one obstacle to it: their hull, the segment between their
@@ -485,7 +498,7 @@ def filter_rows(k, c, age, h, theta, P, obs_pos, obs_vel, obs_rad, obs_mask, ptr
             vqx = obs_vel[k, j, 0] + f * wx
             vqy = obs_vel[k, j, 1] + f * wy
             vqz = obs_vel[k, j, 2] + f * wz
-            b = h * (ux * vqx + uy * vqy + uz * vqz) - pair_allowance(gap, theta, h, a_k)
+            b = h * (ux * vqx + uy * vqy + uz * vqz) - obstacle_allowance(gap, theta, h, a_k)
             m = push_row(rows, m, ux, uy, uz, b, bound)
     hard = m + 1
     rows[m, 0] = 1.0                     # the speed-cut slot (order 2), off for now
