@@ -263,7 +263,7 @@ def code_version() -> str:
     for part in VERSIONED_SOURCES:
         path = root / part
         for f in sorted(path.rglob("*")) if path.is_dir() else [path]:
-            if f.is_file() and f.suffix in (".py", ".zip", ".json") and "__pycache__" not in f.parts:
+            if f.is_file() and f.suffix in (".py", ".zip", ".npz", ".json") and "__pycache__" not in f.parts:
                 digest.update(str(f.relative_to(root)).encode() + b"\0" + f.read_bytes())
     return digest.hexdigest()[:12]
 

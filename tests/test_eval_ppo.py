@@ -116,3 +116,24 @@ def test_ppo_results_table_puts_targets_beside_each_condition():
     assert lines[2] == "| 2D | 5 | 0 | ≥ 90 % / ≥ 95 % | 67 % / 100 % | 50 % / 50 % |"
     assert lines[3] == "| 2D | 5 | 4 | – | 100 % / 100 % |  |"  # targets are for the obstacle-free task
     assert lines[4] == "| 3D | 20 | 8 | – | refused |  |"
+
+
+def test_ppo_results_cache_drops_records_of_other_code(tmp_path):
+    """A cached episode is reused only when today's code (and shipped checkpoint) ran
+    it: a record of another code version is dropped from the file and run again."""
+    import json
+
+    from stt_apps.compare import code_version
+    from train.ppo_results import _key, load_cache
+
+    job = {"dim": 2, "n": 5, "obstacles": 0, "condition": "nominal", "seed": 1,
+           "checkpoint": "shipped", "allow_unseen_obstacles": False, "success": True}
+    today = {**job, "code_version": code_version()}
+    old = {**job, "seed": 2, "code_version": "0" * 12}
+    legacy = {**job, "seed": 3}                      # written before records had a version
+    cache = tmp_path / "episodes.jsonl"
+    cache.write_text("".join(json.dumps(r) + "\n" for r in (today, old, legacy)))
+    done, stale = load_cache(cache)
+    assert stale == 2 and list(done) == [_key(today)]
+    assert [json.loads(line)["seed"] for line in cache.read_text().splitlines()] == [1]
+    assert load_cache(tmp_path / "missing.jsonl") == ({}, 0)

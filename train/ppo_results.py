@@ -9,7 +9,8 @@ arguments plus ``n_obstacles`` orbiting obstacles, for each world, n, obstacle
 count and condition (the comparison's conditions,
 :data:`stt_apps.compare.CONDITIONS`), and records each episode as ``stt-env
 compare`` does (:mod:`stt_apps.metrics`); ``OUT/episodes.jsonl`` caches
-finished episodes (keyed by checkpoint too), so an interrupted run resumes. A checkpoint that cannot see
+finished episodes (keyed by checkpoint and by `stt_apps.compare.code_version`: records of other
+code or another shipped checkpoint are dropped and run again), so an interrupted run resumes. A checkpoint that cannot see
 obstacles is refused where there are some; ``--allow-unseen-obstacles`` runs
 it anyway (to measure what it does there). The seeds must be held out:
 training validated on 500-515 and drew its episodes from seeds 0-7's streams.
@@ -49,8 +50,11 @@ def run_job(dim: int, n: int, obstacles: int, condition: str, seed: int, path: s
 
     mod = nav2d_v0 if dim == 2 else nav3d_v0
     env = mod.parallel_env(scenario="random_swap", n_agents=n, n_obstacles=obstacles, **CONDITIONS[condition])
+    from stt_apps.compare import code_version
+
     job = {"dim": dim, "n": n, "obstacles": obstacles, "condition": condition, "seed": seed,
-           "checkpoint": path or "shipped", "allow_unseen_obstacles": bool(allow_unseen)}
+           "checkpoint": path or "shipped", "allow_unseen_obstacles": bool(allow_unseen),
+           "code_version": code_version()}
     kwargs = {"path": path} if path else {}
     try:
         with warnings.catch_warnings():
@@ -110,6 +114,22 @@ def _key(rec: dict) -> tuple:
                                   "allow_unseen_obstacles"))
 
 
+def load_cache(cache: Path) -> tuple[dict, int]:
+    """The cached records of ``cache`` that today's code (``code_version``: the env,
+    the policies and their shipped checkpoints) would repeat, by job, and how many
+    others it held; the file is rewritten without those, so it never mixes versions."""
+    from stt_apps.compare import code_version
+
+    if not cache.exists():
+        return {}, 0
+    version = code_version()
+    records = [json.loads(line) for line in cache.read_text().splitlines() if line.strip()]
+    keep = [r for r in records if r.get("code_version") == version]
+    if len(keep) < len(records):
+        cache.write_text("".join(strict_dumps(r) + "\n" for r in keep))
+    return {_key(r): r for r in keep}, len(records) - len(keep)
+
+
 def main(argv: list[str] | None = None) -> list[dict]:
     from stt_apps.compare import CONDITIONS
 
@@ -138,11 +158,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     cache = out / "episodes.jsonl"
-    done = {}
-    if cache.exists():
-        for line in cache.read_text().splitlines():
-            rec = json.loads(line)
-            done[_key(rec)] = rec
+    done, stale = load_cache(cache)
+    if stale:
+        print(f"{stale} cached episodes in {cache} ran other code (or another shipped "
+              "checkpoint): dropped, run again", flush=True)
     records = []
     with open(cache, "a") as sink:
         for i, job in enumerate(jobs):
