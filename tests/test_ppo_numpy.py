@@ -338,6 +338,22 @@ def test_a_checkpoint_blind_to_obstacles_is_refused_where_there_are_some(tmp_pat
     PPOPolicy(nav2d_v0.parallel_env(scenario="random_swap", n_agents=3), path=blind)
 
 
+def test_the_shipped_checkpoints_see_obstacles_in_2d_and_are_refused_among_them_in_3d():
+    """The shipped 2D checkpoint was retrained with obstacle tokens and runs among
+    obstacles as it is; the 3D one never saw an obstacle and is refused there."""
+    from stt_env import nav3d_v0
+
+    assert ActorNetwork.load(SHIPPED[2]).layout.n_obstacles == 8
+    env2 = nav2d_v0.parallel_env(scenario="random_swap", n_agents=3, n_obstacles=2)
+    pol = PPOPolicy(env2)
+    obs, infos = env2.reset(seed=0)
+    pol.reset(obs, infos)
+    assert set(pol.act(obs)) == set(env2.agents)
+    assert ActorNetwork.load(SHIPPED[3]).layout.n_obstacles == 0
+    with pytest.raises(ValueError, match="cannot see obstacles"):
+        PPOPolicy(nav3d_v0.parallel_env(scenario="random_swap", n_agents=3, n_obstacles=2))
+
+
 def test_obstacle_tokens_without_obstacles_in_training_are_refused_too(tmp_path):
     env = nav2d_v0.parallel_env(scenario="random_swap", n_agents=4, n_obstacles=2)
     net = _random_attention_network(K=3, M=2)
