@@ -40,8 +40,11 @@ r_max,k + r_max,l``).  Candidates come from a Verlet list: every pair with
 ``||c_k - c_l|| <= r_max,k + r_max,l + skin`` at build time, each agent's list
 sorted by index, rebuilt as soon as some centre has moved more than skin / 2
 since the build (so no true neighbour can be missing).  The list is built by
-brute force (all pairs) for small n and with a uniform grid (cell list, cell
-size >= max_k r_max,k + max_l r_max,l + skin) for large n.  Both builders give
+brute force (all pairs) for small n and with a uniform grid (cell list) for large
+n: cells of 2 r + skin with r the longest reach while reaches are alike, else most
+tubes' reach (90th percentile); each pair is found from the tube with the longer
+reach, which searches cells up to 2 r_k + skin away, so one fast order-2 tube (a
+long braking reach) widens only its own search.  Both builders give
 the same sorted lists, so every result is bitwise independent of which is used.
 The few quantities that involve *all* pairs are kept exact:
 
