@@ -43,15 +43,13 @@ def run_job(dim: int, n: int, obstacles: int, condition: str, seed: int, path: s
     """One deterministic episode: the comparison's per-episode quantities, or the
     refusal (``refused``: the error's text) of a checkpoint blind to obstacles."""
     from policies import make_policy
-    from stt_apps.compare import CONDITIONS
+    from stt_apps.compare import CONDITIONS, code_version
     from stt_apps.evaluation import run_episode
     from stt_apps.metrics import episode_metrics
     from stt_env import nav2d_v0, nav3d_v0
 
     mod = nav2d_v0 if dim == 2 else nav3d_v0
     env = mod.parallel_env(scenario="random_swap", n_agents=n, n_obstacles=obstacles, **CONDITIONS[condition])
-    from stt_apps.compare import code_version
-
     job = {"dim": dim, "n": n, "obstacles": obstacles, "condition": condition, "seed": seed,
            "checkpoint": path or "shipped", "allow_unseen_obstacles": bool(allow_unseen),
            "code_version": code_version()}

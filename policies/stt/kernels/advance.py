@@ -136,7 +136,8 @@ def pair_allowance(gap, theta, h, brake):
 
 @njit(**_JIT_INLINE)
 def obstacle_allowance(gap, theta, h, a):
-    """pair_allowance for an obstacle row (docs/decisions.md #3). Its gap is taken to
+    """pair_allowance for an obstacle row (eq. m_obs margin; docs/decisions.md #3,
+    a departure for discrete time with bounded inputs). Its gap is taken to
     the obstacle's path over the sweep time, a prediction: a crossed one (gap < 0)
     reopens by theta of its depth, but for order 2 no faster than the speed
     sqrt(2 theta a depth) the acceleration cap a builds over that depth (the braking
